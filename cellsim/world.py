@@ -259,9 +259,11 @@ class World:
             )
             for k in range(ELLIPSE_VERTICES)
         ]
+        self._cell_vertices_body_um = tuple(verts)
         body = pymunk.Body(1.0, pymunk.moment_for_poly(1.0, verts))
         body.position = (0.0, 0.0)
         body.angle = state.cell_angle_rad
+        self._set_angle_cache(state.cell_angle_rad)
         shape = pymunk.Poly(body, verts)
         shape.collision_type = _TYPE_CELL
         shape.filter = pymunk.ShapeFilter(categories=_CAT_CELL, mask=_CAT_PIPETTE)
@@ -296,6 +298,11 @@ class World:
         self._pipette_body, self._pipette_shape = body, shape
         self._tip_um = state.tip_um
 
+    def _set_angle_cache(self, angle_rad: float) -> None:
+        # Mirrors of the cell body's angle, read every step without crossing into pymunk.
+        self._angle = float(angle_rad)
+        self._polar = float(mechanics.wrap_angle(self._angle + self._polar_offset_rad))
+
     def _edge_radius_body(self, phi_body_rad: float) -> float:
         """Distance from the centre to the ellipse edge in a body-frame direction [µm]."""
         a, b = self._a_um, self._b_um
@@ -308,7 +315,7 @@ class World:
         return WorldState(
             params=self._params,
             tip_um=self._tip_um,
-            cell_angle_rad=float(self._cell_body.angle),
+            cell_angle_rad=self._angle,
             polar_offset_rad=self._polar_offset_rad,
             moves=self._moves,
         )
@@ -357,12 +364,12 @@ class World:
     @property
     def major_axis_angle_rad(self) -> float:
         """Direction of the cell's major axis [rad] (the cell body's angle, unwrapped)."""
-        return float(self._cell_body.angle)
+        return self._angle
 
     @property
     def polar_angle_rad(self) -> float:
         """Direction of the polar body from the cell centre [rad], in (-π, π]."""
-        return float(mechanics.wrap_angle(self._cell_body.angle + self._polar_offset_rad))
+        return self._polar
 
     @property
     def polar_body_center_um(self) -> tuple[float, float]:
@@ -379,6 +386,11 @@ class World:
     def holding_rect_um(self) -> tuple[float, float, float, float]:
         """Holding pipette rectangle (x0, y0, x1, y1) [µm]; x1 is its face at the cell."""
         return self._holding_rect_um
+
+    @property
+    def cell_vertices_body_um(self) -> tuple[tuple[float, float], ...]:
+        """Vertices of the cell polygon in the cell body's frame [µm] (major axis along x)."""
+        return self._cell_vertices_body_um
 
     def cell_vertices_um(self) -> list[tuple[float, float]]:
         """Vertices of the cell polygon in the world frame [µm]."""
@@ -407,7 +419,7 @@ class World:
     # ------------------------------------------------------------------ dynamics
     def _overlaps_holding(self) -> bool:
         # Broad phase on the bounding boxes; pymunk decides whenever they intersect.
-        x0, y0, x1, y1 = self._holding_rect_um
+        _, y0, x1, y1 = self._holding_rect_um
         tx, ty = self._pipette_body.position
         d = self._pipette_local_um[2][1]
         if tx >= x1 or ty >= y1 or ty + d <= y0:
@@ -428,7 +440,7 @@ class World:
         if best is None or best[0] <= 0.0:
             return
         depth_um, on_pipette, on_cell = best
-        theta = self._cell_body.angle
+        theta = self._angle
         gamma = math.atan2(on_cell.y, on_cell.x) - theta
         alpha = float(mechanics.contact_normal_angle(gamma, self._a_um, self._b_um, theta))
         f_in = self._hertz_n_per_m2 * (depth_um * UM_TO_M) ** 2  # Eq. 1
@@ -442,7 +454,8 @@ class World:
         delta_phi_in = float(mechanics.wrap_angle(math.atan2(on_pipette.y, on_pipette.x) - before))
         rotation = delta_phi_in if f_i >= f_min else 0.0  # Eq. 4
         if rotation:
-            self._cell_body.angle = self._cell_body.angle + rotation
+            self._cell_body.angle = self._angle + rotation
+            self._set_angle_cache(self._angle + rotation)
         self._contact = {
             "contact_point_um": (float(on_cell.x), float(on_cell.y)),
             "indentation_um": float(depth_um),
@@ -479,9 +492,7 @@ class World:
         self._last_move_um = (new[0] - old[0], new[1] - old[1])
         self._contact = None
         self._space.step(STEP_DT_S)
-        body = self._cell_body
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
+        # No force acts on the cell (collisions are not resolved), so it stays at rest.
         self._moves += 1
         polar = self.polar_angle_rad
         contact = self._contact
