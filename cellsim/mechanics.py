@@ -54,7 +54,7 @@ def wrap_angle(angle_rad: ArrayLike) -> FloatArray | float:
         w = math.remainder(angle_rad, 2.0 * math.pi)
         return math.pi if w == -math.pi else w
     a = np.asarray(angle_rad, dtype=np.float64)
-    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    w = a - 2.0 * np.pi * np.rint(a / (2.0 * np.pi))  # IEEE remainder, like math.remainder
     w = np.where(w == -np.pi, np.pi, w)
     return _out(w)
 

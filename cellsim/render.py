@@ -3,9 +3,10 @@
 :class:`FrameRenderer` turns a :class:`cellsim.world.World` into
 
 * the **abstract frame** the agent sees (``abstract_frame``): 80×80 uint8, black background, the
-  holding pipette, the cell ellipse, the polar body and the injection pipette as flat grey shapes,
-  drawn anti-aliased with 1/16-pixel precision, so that a 1 µm move (¼ pixel at the default scale)
-  changes the frame and an indentation shows as the pipette overlapping the cell;
+  holding pipette, the cell ellipse, the polar body and the injection pipette as flat grey shapes.
+  Each pixel's grey level is the area-weighted mix of the shapes covering it (supersampled ×4
+  with 1/16-subpixel vertex precision), so that a 1 µm move (¼ pixel at the default scale)
+  always changes the frame, and an indentation shows as the pipette overlapping the cell;
 * a **colour view** for people (``rgb_frame``, 400×400 by default) with a small overlay of force,
   indentation and polar angle.
 
@@ -49,6 +50,9 @@ _COLOURS = {  # RGB for the colour view
     "target": (90, 200, 90),
     "text": (235, 235, 235),
 }
+
+SUPERSAMPLE = 4
+"""Supersampling factor of the abstract frame: shapes are drawn at 4× and area-averaged."""
 
 _SHIFT = 4  # sub-pixel bits for cv2 drawing: coordinates in 1/16 px
 _SCALE = float(1 << _SHIFT)
@@ -112,7 +116,8 @@ class FrameRenderer:
         cached = self._layers.get(key)
         if cached is not None and cached[0] is world and cached[1] == angle:
             return cached[2]
-        shape = (self.size_px, self.size_px) if key == "grey" else (self.size_px, self.size_px, 3)
+        grey = key.startswith("grey")
+        shape = (self.size_px, self.size_px) if grey else (self.size_px, self.size_px, 3)
         img = np.empty(shape, dtype=np.uint8)
         img[:] = colours["background"]
         aa = cv2.LINE_AA
@@ -141,6 +146,44 @@ class FrameRenderer:
             img, [np.array(pip, dtype=np.int32)], colours["injection"], cv2.LINE_AA, _SHIFT
         )
 
+    def _static_grey(self, world: World) -> np.ndarray:
+        """Grey layer without the injection pipette, supersampled then area-averaged; cached."""
+        angle = world.major_axis_angle_rad
+        cached = self._layers.get("grey")
+        if cached is not None and cached[0] is world and cached[1] == angle:
+            return cached[2]
+        big = FrameRenderer(self.size_px * SUPERSAMPLE)
+        hi = big._cell_layer(world, GREY_LEVELS, "grey-hi")
+        img = cv2.resize(hi, (self.size_px, self.size_px), interpolation=cv2.INTER_AREA)
+        self._layers["grey"] = (world, angle, img)
+        return img
+
+    def _pipette_band(self, img: np.ndarray, world: World) -> None:
+        """Composite the injection pipette with exact area coverage (1/16-px resolution).
+
+        Only the rows the pipette spans are drawn: supersampled ×4 without anti-aliasing, then
+        averaged, so a 1 µm move (a quarter pixel) always changes the coverage of its edges.
+        """
+        tx, ty = world.tip_um
+        d = world.params.pipettes.injection_outer_diameter_um
+        k = self._px_per_um
+        r_top = math.floor((self._y1 - (ty + d)) * k)
+        r_bot = math.ceil((self._y1 - ty) * k)
+        r0, r1 = max(r_top, 0), min(r_bot, self.size_px)
+        if r1 <= r0:
+            return
+        s = SUPERSAMPLE
+        ks = k * s * _SCALE
+        ox = -self._x0 * k * s * _SCALE - 0.5 * _SCALE
+        oy = (self._y1 * k - r0) * s * _SCALE - 0.5 * _SCALE
+        pts = [(round(x * ks + ox), round(oy - y * ks)) for x, y in world.pipette_vertices_um()]
+        mask = np.zeros(((r1 - r0) * s, self.size_px * s), dtype=np.uint8)
+        cv2.fillPoly(mask, [np.array(pts, dtype=np.int32)], 255, cv2.LINE_8, _SHIFT)
+        cov = cv2.resize(mask, (self.size_px, r1 - r0), interpolation=cv2.INTER_AREA)
+        band = img[r0:r1].astype(np.uint16)
+        c16 = cov.astype(np.uint16)
+        img[r0:r1] = (band * (255 - c16) + GREY_LEVELS["injection"] * c16 + 127) // 255
+
     def abstract_frame(self, world: World) -> np.ndarray:
         """The agent's abstract frame of Fig. 3(q).
 
@@ -154,8 +197,8 @@ class FrameRenderer:
         ndarray of uint8, shape (size_px, size_px)
             Grey levels from :data:`GREY_LEVELS`.
         """
-        img = np.empty((self.size_px, self.size_px), dtype=np.uint8)
-        self._draw(img, world, GREY_LEVELS, "grey")
+        img = self._static_grey(world).copy()
+        self._pipette_band(img, world)
         return img
 
     def rgb_frame(self, world: World, overlay: Mapping[str, float] | None = None) -> np.ndarray:

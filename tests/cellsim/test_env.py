@@ -1,0 +1,289 @@
+"""CellRotation-v0: gymnasium and SB3 conformance, determinism, reset options, Eq. 5 terms."""
+
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import cellsim
+from cellsim.env import STATE_FIELDS, CellRotationEnv
+from cellsim.task import FIELD_OF_VIEW_UM
+
+
+@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
+def test_gymnasium_check_env_without_warnings(obs_mode):
+    env = gym.make("CellRotation-v0", obs_mode=obs_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    env.close()
+
+
+def test_make_by_module_path_and_stacking():
+    env = gym.make("cellsim:CellRotation-v0")
+    assert isinstance(env.unwrapped, CellRotationEnv)
+    stacked = cellsim.make_env(stack=4)
+    obs, _ = stacked.reset(seed=3)
+    assert obs.shape == (4, 80, 80) and obs.dtype == np.uint8
+    assert all(np.array_equal(obs[0], obs[k]) for k in range(4))  # padded with the reset frame
+    obs2, *_ = stacked.step(3)
+    assert np.array_equal(obs2[:3], obs[1:]) and not np.array_equal(obs2[3], obs[3])
+    state = cellsim.make_env(stack=1, obs_mode="state")
+    o, _ = state.reset(seed=0)
+    assert o.shape == (len(STATE_FIELDS),) and o.dtype == np.float32
+
+
+def test_sb3_check_env_and_dqn_cnn_learns():
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    sb3_check_env(cellsim.make_env(stack=4), warn=True)
+    env = cellsim.make_env(stack=4)
+    model = DQN(
+        "CnnPolicy", env, buffer_size=500, learning_starts=50, train_freq=4, batch_size=16,
+        seed=0, verbose=0, device="cpu",
+    )  # fmt: skip
+    before = [p.detach().clone() for p in model.q_net.parameters()]
+    model.learn(total_timesteps=300)
+    assert model.num_timesteps == 300
+    after = list(model.q_net.parameters())
+    assert any(not np.allclose(b.numpy(), a.detach().numpy()) for b, a in zip(before, after))
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert 0 <= int(action) < 5
+
+
+def rollout(env, seed, n=300):
+    rng = np.random.default_rng(1234)
+    obs, info = env.reset(seed=seed)
+    out = [(obs.copy(), 0.0, info)]
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(int(rng.integers(5)))
+        out.append((obs.copy(), r, info))
+        if term or trunc:
+            obs, info = env.reset()
+            out.append((obs.copy(), 0.0, info))
+    return out
+
+
+@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
+def test_same_seed_same_episode(obs_mode):
+    a = rollout(CellRotationEnv(obs_mode=obs_mode), seed=11)
+    b = rollout(CellRotationEnv(obs_mode=obs_mode), seed=11)
+    assert len(a) == len(b)
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b):
+        assert np.array_equal(oa, ob) and ra == rb and ia == ib
+
+
+def test_different_seed_different_scene():
+    e1, e2 = CellRotationEnv(), CellRotationEnv()
+    e1.reset(seed=1)
+    e2.reset(seed=2)
+    assert e1.params != e2.params
+    assert e1.world.tip_um != e2.world.tip_um
+    assert e1.world.polar_angle_rad != e2.world.polar_angle_rad
+
+
+def test_initial_scene_rules():
+    env = CellRotationEnv()
+    for seed in range(50):
+        env.reset(seed=seed)
+        x, y = env.world.tip_um
+        assert 100.0 <= x <= 180.0 and -140.0 <= y <= 140.0
+        assert abs(math.degrees(env.world.polar_angle_rad)) > 5.0
+        p = env.params.to_dict()
+        assert 8000.0 <= p["youngs_modulus_pa"] <= 12000.0
+
+
+def test_reset_options_give_exactly_the_scene():
+    env = CellRotationEnv()
+    _, info = env.reset(
+        seed=5,
+        options={
+            "params": {"youngs_modulus_pa": 9000.0, "ellipticity": 1.04},
+            "polar_angle_deg": 123.0,
+            "pipette_tip_um": (150.0, -20.0),
+            "major_axis_angle_deg": 15.0,
+        },
+    )
+    assert env.params.cell.youngs_modulus_pa == 9000.0
+    assert env.params.cell.ellipticity == 1.04
+    assert info["polar_angle_deg"] == pytest.approx(123.0)
+    assert info["pipette_tip_um"] == (150.0, -20.0)
+    assert math.degrees(env.world.major_axis_angle_rad) == pytest.approx(15.0)
+    # unset fields still randomised, from the same stream as without options
+    env2 = CellRotationEnv()
+    env2.reset(seed=5)
+    assert env.params.contact == env2.params.contact
+
+
+def test_randomize_false_uses_nominal_parameters():
+    env = CellRotationEnv(randomize=False)
+    env.reset(seed=0)
+    assert env.params == env.task.ranges.nominal()
+
+
+@pytest.mark.parametrize(
+    ("options", "fragment"),
+    [
+        ({"polar": 3}, "unknown reset option(s) 'polar'"),
+        ({"params": {"youngs_modulus_pa": -1.0}}, "youngs_modulus_pa = -1.0"),
+        ({"params": {"youngs_modulus_pa": math.nan}}, "params['youngs_modulus_pa']"),
+        ({"params": {"stiffness": 1.0}}, "unknown parameter stiffness"),
+        ({"polar_angle_deg": math.nan}, "polar_angle_deg"),
+        ({"pipette_tip_um": (500.0, 0.0)}, "outside the field of view"),
+        ({"pipette_tip_um": 3.0}, "pipette_tip_um: expected (x, y)"),
+        ({"params": [1, 2]}, "params: expected a mapping"),
+    ],
+)
+def test_bad_reset_options(options, fragment):
+    with pytest.raises(ValueError) as info:
+        CellRotationEnv().reset(seed=0, options=options)
+    assert fragment in str(info.value)
+
+
+def test_bad_actions_and_arguments():
+    env = CellRotationEnv()
+    env.reset(seed=0)
+    for bad in (5, -1, 1.5, "up"):
+        with pytest.raises(ValueError, match="is not an integer in"):
+            env.step(bad)
+    with pytest.raises(ValueError, match="obs_mode"):
+        CellRotationEnv(obs_mode="rgb")
+    with pytest.raises(ValueError, match="render_mode"):
+        CellRotationEnv(render_mode="window")
+
+
+# ---------------------------------------------------------------- reward terms (Eq. 5)
+def fixed_env(polar_deg, tip, **kwargs):
+    env = CellRotationEnv(randomize=False, **kwargs)
+    env.reset(seed=0, options={"polar_angle_deg": polar_deg, "pipette_tip_um": tip})
+    return env
+
+
+def test_approach_and_retreat_terms():
+    env = fixed_env(90.0, (170.0, 0.0))
+    _, r, *_, info = env.step(3)  # left: 1 µm closer, 170 > 120 µm
+    t = info["reward_terms"]
+    assert t["approach"] == pytest.approx(0.1)
+    assert t["time"] == -0.01 and t["force"] == 0.0 and t["rotation"] == 0.0
+    assert r == pytest.approx(0.1 - 0.01)
+    _, r, *_, info = env.step(4)  # right: retreat
+    assert info["reward_terms"]["approach"] == pytest.approx(-0.1)
+    env = fixed_env(90.0, (100.0, 0.0))  # inside 120 µm: no approach reward
+    *_, info = env.step(3)
+    assert info["reward_terms"]["approach"] == 0.0
+
+
+def poke_top(env, depth):
+    b = env.params.cell.semi_minor_um
+    steps = int(round(env.world.tip_um[1] - (b - depth)))
+    for _ in range(steps):
+        out = env.step(2)
+    return out
+
+
+def test_rotation_and_force_terms_and_success():
+    env = fixed_env(10.0, (-30.0, 75.0))
+    *_, info = poke_top(env, 7.0)
+    assert info["in_contact"] and info["reward_terms"]["force"] == pytest.approx(
+        -50_000 * info["force_n"]
+    )
+    _, r, term, trunc, info = env.step(4)  # slide right on top: clockwise, toward 0°
+    turned = math.radians(-info["rotated_deg"])
+    assert turned > 0
+    assert info["reward_terms"]["rotation"] == pytest.approx(30.0 * turned, rel=1e-9)
+    assert r == pytest.approx(sum(info["reward_terms"].values()))
+    while not term:
+        _, r, term, trunc, info = env.step(4)
+    assert info["is_success"] and not trunc
+    assert abs(info["polar_angle_deg"]) <= 5.0
+    assert info["reward_terms"]["success"] == 20.0 and info["reward_terms"]["fail"] == 0.0
+    env = fixed_env(-10.0, (-30.0, 75.0))  # polar below: clockwise turns away from target
+    poke_top(env, 7.0)
+    *_, info = env.step(4)
+    assert info["reward_terms"]["rotation"] < 0
+
+
+def test_out_of_sight_fails():
+    x1 = FIELD_OF_VIEW_UM[2]
+    env = fixed_env(90.0, (x1, 0.0))
+    _, r, term, trunc, info = env.step(4)
+    assert term and not trunc and info["out_of_sight"]
+    assert info["reward_terms"]["fail"] == -2.0
+    assert r == pytest.approx(-2.0 - 0.01 - 0.1)  # also 1 µm of retreat
+
+
+def test_timeout_at_500_steps_with_penalty():
+    env = fixed_env(90.0, (150.0, 0.0))
+    for k in range(1, 501):
+        _, r, term, trunc, info = env.step(0)
+        assert not term
+        if k < 500:
+            assert not trunc
+    assert trunc and info["reward_terms"]["fail"] == -2.0
+    assert r == pytest.approx(-2.01)
+
+
+def test_custom_reward_weights():
+    env = fixed_env(90.0, (170.0, 0.0), reward_weights={"time": -1.0, "approach_per_um": 0.0})
+    _, r, *_ = env.step(3)
+    assert r == -1.0
+
+
+# ---------------------------------------------------------------- Eq. 4 through the env
+def test_eq4_along_a_scripted_trajectory():
+    env = fixed_env(100.0, (-40.0, 80.0))
+    script = [2] * 24 + [4] * 30 + [1] * 3 + [4] * 10 + [2] * 6 + [3] * 20
+    turned_steps = 0
+    for a in script:
+        *_, info = env.step(a)
+        if info["rotated_deg"] != 0.0:
+            turned_steps += 1
+            assert info["force_n"] >= info["min_force_n"]
+        elif info["in_contact"] and a in (3, 4) and info["force_n"] > 1.2 * info["min_force_n"]:
+            pytest.fail("a tangential step with F_I clearly above F_I.min did not turn the cell")
+    assert turned_steps > 20
+
+
+# ---------------------------------------------------------------- frames and rendering
+def test_one_micrometre_changes_the_frame_and_indentation_shows():
+    env = fixed_env(90.0, (-20.0, 70.0))
+    f0 = env._observe()
+    *_, _ = env.step(2)
+    f1 = env._observe()
+    assert (f0 != f1).sum() > 0
+    # poke 8 µm: pipette grey (60) now covers pixels that were cell grey (160)
+    before = f1.copy()
+    for _ in range(15):
+        obs, *_ = env.step(2)
+    newly_covered = (before >= 150) & (obs <= 70)
+    assert newly_covered.sum() >= 5
+
+
+def test_render_modes_headless():
+    env = CellRotationEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (400, 400, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5
+    human = CellRotationEnv(render_mode="human")
+    human.reset(seed=0)
+    human.step(3)
+    assert human.render() is None
+    human.close()
+
+
+def test_env_pickles_mid_episode():
+    env = CellRotationEnv()
+    env.reset(seed=4)
+    for _ in range(5):
+        env.step(3)
+    clone = pickle.loads(pickle.dumps(env))
+    a = [env.step(a)[1:4] for a in (3, 3, 2, 2)]
+    b = [clone.step(a)[1:4] for a in (3, 3, 2, 2)]
+    assert a == b
