@@ -217,7 +217,8 @@ class World:
         self._add_cell(state)
         self._add_injection_pipette(state)
         self._contact: dict[str, Any] | None = None
-        self._holding_overlap = False
+        self._last_move_um = (0.0, 0.0)  # a bare space.step() by a user sees a zero move
+        self._callback_error: BaseException | None = None
         space.on_collision(_TYPE_PIPETTE, _TYPE_CELL, pre_solve=self._on_cell_contact)
         space.on_collision(_TYPE_PIPETTE, _TYPE_HOLDING, pre_solve=_ignore_collision)
 
@@ -431,6 +432,12 @@ class World:
 
     def _on_cell_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         """Collision callback: measure the indentation and apply Eq. 1-4."""
+        try:
+            self._apply_contact(arbiter)
+        except BaseException as exc:  # pymunk's cffi layer would print and swallow it
+            self._callback_error = exc
+
+    def _apply_contact(self, arbiter: pymunk.Arbiter) -> None:
         arbiter.process_collision = False  # the cell deforms; pymunk must not push it away
         best = None
         for point in arbiter.contact_point_set.points:
@@ -491,7 +498,10 @@ class World:
         self._tip_um = new
         self._last_move_um = (new[0] - old[0], new[1] - old[1])
         self._contact = None
+        self._callback_error = None
         self._space.step(STEP_DT_S)
+        if self._callback_error is not None:
+            raise self._callback_error
         # No force acts on the cell (collisions are not resolved), so it stays at rest.
         self._moves += 1
         polar = self.polar_angle_rad

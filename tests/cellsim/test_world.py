@@ -24,7 +24,7 @@ def poke_from_top(depth_um, x_um=-20.0, polar_deg=90.0):
 
 def test_flat_poke_indentation_is_the_geometric_overlap():
     # The 64-gon has a vertex exactly at (0, b); the bottom edge at y = b - 3 overlaps it by 3 µm.
-    w, r = poke_from_top(3.0)
+    _, r = poke_from_top(3.0)
     assert r.in_contact
     assert r.indentation_um == pytest.approx(3.0, abs=1e-6)
     assert r.contact_point_um[1] == pytest.approx(P.cell.semi_minor_um, abs=0.2)
@@ -32,7 +32,7 @@ def test_flat_poke_indentation_is_the_geometric_overlap():
 
 
 def test_record_forces_follow_eq1_to_eq3():
-    w, r = poke_from_top(4.0)
+    _, r = poke_from_top(4.0)
     p = P
     f_in = mechanics.indentation_force(
         r.indentation_um * 1e-6, p.cell.youngs_modulus_pa, p.pipettes.half_apex_rad, 0.5
@@ -106,7 +106,7 @@ def test_polar_body_turns_with_the_cell():
 
 
 def test_holding_pipette_blocks_the_injection_pipette():
-    x0, y0, x1, y1 = World(P, 0.0, (150.0, 0.0)).holding_rect_um
+    _, y0, x1, y1 = World(P, 0.0, (150.0, 0.0)).holding_rect_um
     assert x1 == pytest.approx(-P.cell.semi_major_um)  # tangent to the cell
     assert (y0, y1) == (-50.0, 50.0)
     w = World(P, 0.0, (x1 - 30.0, y1 + 3.0))
@@ -167,3 +167,21 @@ def test_rotated_ellipse_contact_angle_uses_the_paper_formula():
         gamma, p.cell.semi_major_um, p.cell.semi_minor_um, theta
     )
     assert r.contact_angle_rad == pytest.approx(expected, abs=1e-12)
+
+
+def test_errors_inside_the_collision_callback_are_raised_not_swallowed(monkeypatch):
+    w, _ = poke_from_top(3.0)
+
+    def broken(arbiter):
+        raise ZeroDivisionError("boom")
+
+    monkeypatch.setattr(w, "_apply_contact", broken)
+    with pytest.raises(ZeroDivisionError, match="boom"):
+        w.move(0.0, -1.0)
+
+
+def test_bare_space_step_by_a_user_is_harmless():
+    w, _ = poke_from_top(7.0)
+    angle = w.major_axis_angle_rad
+    w.space.step(1 / 60)  # zero move: Δφ_in = 0, no rotation
+    assert w.major_axis_angle_rad == angle
