@@ -1,0 +1,206 @@
+"""DQN checkpoints: atomic save, validated load, and the greedy policy of a checkpoint.
+
+``DIR/model.pt`` is a ``torch.save`` of a plain dict (loaded with ``weights_only=True``: no code
+is unpickled):
+
+=============  ==============================================================================
+key            content
+=============  ==============================================================================
+``format``     ``"cellsim-dqn/1"``
+``config``     :meth:`agents.dqn.config.TrainConfig.to_dict`
+``env_spec``   ``obs_mode``, ``stack``, ``obs_shape``, ``n_actions``, ``env_kwargs`` (of
+               :func:`cellsim.make_env`), ``env_id``
+``network``    state dict of the online Q-network
+``target``     state dict of the target network
+``optimizer``  state dict of Adam
+``counters``   ``phase`` ("pretrain", "interact" or "done"), ``updates``, ``pretrain_updates``,
+               ``env_steps``, ``episodes``, ``wall_s``
+``rng``        ``numpy`` (bit-generator state) and ``torch`` (CPU RNG state), for ``--resume``
+=============  ==============================================================================
+
+A missing, corrupt, truncated or mismatched file raises :class:`cellsim.errors.CellsimError`
+with one line saying which.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.dqn.networks import make_network
+from cellsim.errors import CellsimError
+from cellsim.fileio import atomic_path
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "DQNPolicy",
+    "build_network",
+    "load_checkpoint",
+    "load_policy",
+    "save_checkpoint",
+]
+
+CHECKPOINT_FORMAT = "cellsim-dqn/1"
+"""Format tag of DQN checkpoints."""
+
+_REQUIRED = ("format", "config", "env_spec", "network", "counters")
+
+
+def save_checkpoint(path: str | os.PathLike[str], checkpoint: Mapping[str, Any]) -> None:
+    """Write a checkpoint dict atomically (a crash leaves the previous file intact)."""
+    data = {"format": CHECKPOINT_FORMAT, **checkpoint}
+    with atomic_path(path) as tmp:
+        torch.save(data, tmp)
+
+
+def load_checkpoint(source: str | os.PathLike[str] | bytes) -> dict[str, Any]:
+    """Read and check a checkpoint.
+
+    Parameters
+    ----------
+    source : path or bytes
+        ``model.pt`` path, or its bytes.
+
+    Returns
+    -------
+    dict
+        The checkpoint dict (see the module docstring).
+
+    Raises
+    ------
+    CellsimError
+        If the file is missing, unreadable, corrupt or not a cellsim DQN checkpoint.
+    """
+    if isinstance(source, bytes | bytearray | memoryview):
+        name, fh = "checkpoint bytes", io.BytesIO(bytes(source))
+    else:
+        p = Path(source)
+        name = str(p)
+        if not p.is_file():
+            raise CellsimError(f"checkpoint not found: {name}")
+        fh = p  # type: ignore[assignment]
+    try:
+        data = torch.load(fh, map_location="cpu", weights_only=True)
+    except Exception as exc:  # the unpickler raises many types on garbage
+        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        raise CellsimError(
+            f"{name} is not a readable checkpoint (corrupt or truncated?): {first}"
+        ) from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise CellsimError(
+            f"{name} is not a cellsim DQN checkpoint (format {found!r}, expected "
+            f"{CHECKPOINT_FORMAT!r})"
+        )
+    missing = [k for k in _REQUIRED if k not in data]
+    if missing:
+        raise CellsimError(f"{name}: checkpoint lacks {', '.join(missing)}")
+    return data
+
+
+def build_network(checkpoint: Mapping[str, Any], key: str = "network") -> nn.Module:
+    """The Q-network of a checkpoint, with its weights loaded.
+
+    Raises
+    ------
+    CellsimError
+        If the stored weights do not fit the architecture the checkpoint's config names.
+    """
+    cfg, spec = checkpoint["config"], checkpoint["env_spec"]
+    try:
+        net = make_network(
+            cfg["network"],
+            tuple(spec["obs_shape"]),
+            int(spec["n_actions"]),
+            hidden_sizes=tuple(cfg.get("hidden_sizes", (256, 256))),
+        )
+        net.load_state_dict(checkpoint[key])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CellsimError(f"checkpoint does not match its network: {first}") from None
+    return net
+
+
+class DQNPolicy:
+    """Greedy policy of a trained Q-network (the ``agents.policies.Policy`` protocol).
+
+    Parameters
+    ----------
+    net : torch.nn.Module
+        The Q-network.
+    obs_mode : {"pixels", "state"}
+        Observation the env must produce.
+    stack : int
+        Frames the env must stack (``cellsim.make_env(stack=...)``).
+    name : str, default "dqn"
+        Name shown in reports.
+    threads : int or None, default 1
+        ``torch.set_num_threads`` applied when the policy is built (one observation at a time
+        is fastest on one thread); None leaves torch's setting alone.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        obs_mode: str,
+        stack: int,
+        name: str = "dqn",
+        threads: int | None = 1,
+    ) -> None:
+        self.net = net.eval()
+        self.obs_mode = obs_mode
+        self.stack = int(stack)
+        self.name = name
+        if threads is not None:
+            torch.set_num_threads(int(threads))
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start an episode (the greedy policy keeps no state)."""
+
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """Q-values ``(5,)`` of one observation."""
+        return self.net(torch.as_tensor(np.asarray(obs)).unsqueeze(0))[0].numpy()
+
+    def act(self, obs: np.ndarray, env: Any = None) -> int:
+        """The action with the highest Q-value (``env`` is not used)."""
+        return int(np.argmax(self.q_values(obs)))
+
+
+def load_policy(
+    path_or_bytes: str | os.PathLike[str] | bytes, threads: int | None = 1
+) -> DQNPolicy:
+    """Load the greedy policy of a DQN checkpoint.
+
+    Parameters
+    ----------
+    path_or_bytes : path or bytes
+        ``model.pt`` or its content (Ray ships checkpoints as bytes).
+    threads : int or None, default 1
+        See :class:`DQNPolicy`.
+
+    Returns
+    -------
+    DQNPolicy
+        With ``obs_mode`` and ``stack`` from the checkpoint.
+
+    Raises
+    ------
+    CellsimError
+        For a missing, corrupt or mismatched checkpoint.
+    """
+    ckpt = load_checkpoint(path_or_bytes)
+    net = build_network(ckpt)
+    spec = ckpt["env_spec"]
+    name = "dqn" if isinstance(path_or_bytes, bytes) else f"dqn:{Path(path_or_bytes).name}"
+    try:
+        return DQNPolicy(net, str(spec["obs_mode"]), int(spec["stack"]), name, threads)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None

@@ -1,0 +1,397 @@
+"""Training configuration of the DQN agent: one frozen dataclass, two presets, TOML and ``--set``.
+
+:class:`TrainConfig` holds every hyperparameter of the two-step training; each field's help text
+(``TrainConfig.describe()``, printed by ``cellsim train --help-params``) says what it is, its unit
+and the paper's value. Presets:
+
+* ``paper``: the paper's settings (Section III) — 4×80×80 pixels, the Fig. 4 network, step 1 =
+  1,000,000 updates on the demonstrations, step 2 = 9,000 episodes with 5,000 observation frames,
+  ε 0.2 → 0.0001 over 200,000 frames, replay 50,000, batch 64 with 40% demonstrations. The paper
+  does not give the learning rate, discount or target-update period; the values here are the
+  usual DQN ones and are marked as assumptions.
+* ``fast``: settings tuned to reach the success goals quickest on a 2-core CPU (n-step returns,
+  Double DQN, the DQfD margin loss, a shorter step 1, fewer updates per env step).
+
+A configuration is built as preset → TOML file → ``--set key=value`` overrides
+(:func:`build_config`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from cellsim.errors import CellsimError
+
+__all__ = [
+    "PRESETS",
+    "VARIANTS",
+    "TrainConfig",
+    "build_config",
+    "load_toml",
+    "parse_overrides",
+    "preset",
+]
+
+
+def _f(default: Any, help: str) -> Any:
+    if isinstance(default, list | dict):
+        raise TypeError("mutable default")
+    return field(default=default, metadata={"help": help})
+
+
+VARIANTS: dict[str, tuple[bool, bool]] = {
+    "dqn": (False, False),
+    "step1": (True, False),
+    "step2": (False, True),
+    "both": (True, True),
+}
+"""The four variants of the paper's comparison: name → (prior in step 1, prior in step 2)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every hyperparameter of the two-step DQN training (defaults: the ``paper`` preset).
+
+    Field help texts are in each field's ``metadata["help"]``; :meth:`describe` lists them.
+    """
+
+    # --- observation and network
+    obs_mode: str = _f("pixels", "observation: 'pixels' (stacked 80×80 frames) or 'state'")
+    stack: int = _f(4, "frames stacked per observation (paper: 4)")
+    network: str = _f("paper", "Q-network: 'paper' (Fig. 4), 'nature' (Nature DQN) or 'mlp'")
+    hidden_sizes: tuple[int, ...] = _f((256, 256), "hidden widths of the 'mlp' network")
+    # --- environment
+    randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
+    max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
+    # --- prior knowledge
+    prior_step1: bool = _f(True, "step 1: pretrain on the demonstrations alone")
+    prior_step2: bool = _f(True, "step 2: keep a share of demonstrations in every batch")
+    demo_episodes: int = _f(200, "episodes recorded with demo_policy when --demos is not given")
+    demo_policy: str = _f("expert", "policy recording the demonstrations: expert or noisy-expert")
+    # --- step 1
+    pretrain_updates: int = _f(1_000_000, "step 1 updates on the demonstrations (paper: 1e6)")
+    # --- step 2 budget (the first limit reached ends training; 0 = no limit)
+    train_episodes: int = _f(9000, "step 2 episodes (paper: 9000); 0 = no limit")
+    train_env_steps: int = _f(0, "step 2 env steps; 0 = no limit")
+    time_limit_min: float = _f(0.0, "wall-clock limit of the whole run [min], both steps; 0 = none")
+    # --- step 2 exploration and replay
+    learning_starts: int = _f(5000, "observation frames before step 2 updates (paper: 5000)")
+    epsilon_start: float = _f(0.2, "ε during observation and at the start of annealing (0.2)")
+    epsilon_end: float = _f(0.0001, "ε after annealing (paper: 0.0001)")
+    epsilon_anneal_frames: int = _f(200_000, "frames over which ε falls (paper: 200000)")
+    buffer_size: int = _f(50_000, "replay memory size in frames ≈ transitions (paper: 50000)")
+    batch_size: int = _f(64, "transitions per update (paper: 64)")
+    demo_fraction: float = _f(0.4, "share of demonstrations per step 2 batch (paper: 0.4)")
+    train_frequency: int = _f(1, "env steps between updates in step 2")
+    gradient_steps: int = _f(1, "updates each time step 2 trains")
+    # --- learning
+    gamma: float = _f(0.99, "discount factor (not in the paper; usual DQN value)")
+    learning_rate: float = _f(1e-4, "Adam learning rate (not in the paper)")
+    target_update_interval: int = _f(1000, "updates between target-network copies")
+    huber_delta: float = _f(1.0, "Huber loss threshold")
+    max_grad_norm: float = _f(10.0, "gradient clipping: max global L2 norm; 0 = off")
+    double_dqn: bool = _f(False, "Double DQN targets (off in the paper)")
+    n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)")
+    margin_weight: float = _f(0.0, "weight of the DQfD large-margin loss on demos; 0 = off")
+    margin: float = _f(0.8, "margin of the large-margin loss")
+    # --- run
+    seed: int = _f(0, "seed of the run (network init, sampling, exploration, episodes)")
+    torch_threads: int = _f(2, "CPU threads for torch")
+    checkpoint_interval: int = _f(10_000, "updates between checkpoints (and at the end)")
+    log_interval: int = _f(250, "updates between rows of losses.csv")
+    random_level_episodes: int = _f(20, "random-policy episodes for the 'random' level of Fig. 5")
+    save_replay: bool = _f(True, "save the replay memory with each checkpoint (exact --resume)")
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, name: str, rule: str) -> None:
+            if not ok:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: {rule}")
+
+        need(self.obs_mode in ("pixels", "state"), "obs_mode", "expected 'pixels' or 'state'")
+        need(self.network in ("paper", "nature", "mlp"), "network", "expected paper|nature|mlp")
+        if self.obs_mode == "state":
+            need(self.network == "mlp", "network", "obs_mode = 'state' needs network = 'mlp'")
+        else:
+            need(self.network != "mlp", "network", "obs_mode = 'pixels' needs 'paper' or 'nature'")
+        need(len(self.hidden_sizes) > 0 and min(self.hidden_sizes) > 0, "hidden_sizes", "≥ 1 each")
+        for name in (
+            "stack",
+            "max_episode_steps",
+            "batch_size",
+            "train_frequency",
+            "gradient_steps",
+            "target_update_interval",
+            "n_step",
+            "torch_threads",
+            "checkpoint_interval",
+            "log_interval",
+        ):
+            need(getattr(self, name) >= 1, name, "must be ≥ 1")
+        for name in (
+            "demo_episodes",
+            "pretrain_updates",
+            "train_episodes",
+            "train_env_steps",
+            "learning_starts",
+            "epsilon_anneal_frames",
+            "random_level_episodes",
+        ):
+            need(getattr(self, name) >= 0, name, "must be ≥ 0")
+        need(self.buffer_size >= 2, "buffer_size", "must be ≥ 2")
+        for name in ("epsilon_start", "epsilon_end", "demo_fraction", "gamma"):
+            need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
+        for name in ("learning_rate", "huber_delta"):
+            value = getattr(self, name)
+            need(math.isfinite(value) and value > 0, name, "must be > 0")
+        for name in ("max_grad_norm", "margin_weight", "margin", "time_limit_min"):
+            value = getattr(self, name)
+            need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
+        need(self.demo_policy in ("expert", "noisy-expert"), "demo_policy", "expert|noisy-expert")
+        need(
+            self.train_episodes > 0 or self.train_env_steps > 0 or self.time_limit_min > 0,
+            "train_episodes",
+            "set at least one of train_episodes, train_env_steps, time_limit_min",
+        )
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def variant(self) -> str:
+        """Name of the prior-knowledge variant: ``dqn``, ``step1``, ``step2`` or ``both``."""
+        for name, flags in VARIANTS.items():
+            if flags == (self.prior_step1, self.prior_step2):
+                return name
+        raise AssertionError("unreachable")
+
+    @property
+    def uses_demos(self) -> bool:
+        """Whether the run needs demonstrations (prior knowledge in either step)."""
+        return self.prior_step1 or self.prior_step2
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Arguments of :func:`cellsim.make_env` for this configuration (``stack`` included)."""
+        return {
+            "stack": self.stack,
+            "obs_mode": self.obs_mode,
+            "randomize": self.randomize,
+            "max_episode_steps": self.max_episode_steps,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (tuples as lists), for checkpoints and JSON."""
+        items = dataclasses.asdict(self).items()
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in items}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> TrainConfig:
+        """Rebuild a configuration saved by :meth:`to_dict` (unknown keys are an error)."""
+        return cls().replace(**values)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        """A copy with some fields changed, values coerced to the fields' types."""
+        names = {f.name: f for f in fields(self)}
+        coerced = {}
+        for key, value in changes.items():
+            if key not in names:
+                raise ValueError(_unknown(key, names))
+            coerced[key] = _coerce(key, getattr(self, key), value)
+        return dataclasses.replace(self, **coerced)
+
+    @classmethod
+    def describe(cls) -> str:
+        """One line per field: name, default (paper preset) and help."""
+        base = cls()
+        rows = []
+        for f in fields(cls):
+            value = getattr(base, f.name)
+            shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+            rows.append(f"  {f.name} (default {shown}): {f.metadata['help']}")
+        return "\n".join(rows)
+
+
+def _unknown(key: str, names: Sequence[str]) -> str:
+    close = difflib.get_close_matches(key, list(names), n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    return f"unknown training parameter {key!r}{hint}; see cellsim train --help-params"
+
+
+def _coerce(key: str, default: Any, value: Any) -> Any:
+    """Convert ``value`` (often a string from the command line) to the type of ``default``."""
+    try:
+        if isinstance(default, bool):
+            if isinstance(value, str):
+                low = value.strip().lower()
+                if low in ("1", "true", "yes", "on"):
+                    return True
+                if low in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError
+            if isinstance(value, int | float) and value in (0, 1):
+                return bool(value)
+            if isinstance(value, bool):
+                return value
+            raise ValueError
+        if isinstance(default, int):
+            if isinstance(value, str):
+                number = float(value.replace("_", ""))
+            elif isinstance(value, bool):
+                raise ValueError
+            else:
+                number = float(value)
+            if not number.is_integer():
+                raise ValueError
+            return int(number)
+        if isinstance(default, float):
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value.replace("_", "") if isinstance(value, str) else value)
+        if isinstance(default, tuple):
+            items = value.split(",") if isinstance(value, str) else list(value)
+            return tuple(int(str(v).strip()) for v in items if str(v).strip())
+        if isinstance(default, str):
+            if not isinstance(value, str):
+                raise ValueError
+            return value
+    except (TypeError, ValueError):
+        pass
+    kind = type(default).__name__ if not isinstance(default, tuple) else "comma-separated ints"
+    raise ValueError(f"training parameter {key} = {value!r}: expected {kind}")
+
+
+_FAST_COMMON: dict[str, Any] = {
+    "double_dqn": True,
+    "n_step": 3,
+    "margin_weight": 1.0,
+    "learning_rate": 5e-4,
+    "train_episodes": 0,
+    "random_level_episodes": 20,
+}
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {
+        "pixels": {},
+        "state": {"stack": 1, "network": "mlp"},
+    },
+    "fast": {
+        "pixels": {
+            **_FAST_COMMON,
+            "pretrain_updates": 3000,
+            "learning_starts": 1000,
+            "epsilon_start": 0.05,
+            "epsilon_end": 0.001,
+            "epsilon_anneal_frames": 20_000,
+            "train_frequency": 4,
+            "target_update_interval": 500,
+            "time_limit_min": 60.0,
+            "checkpoint_interval": 2000,
+        },
+        "state": {
+            **_FAST_COMMON,
+            "stack": 1,
+            "network": "mlp",
+            "pretrain_updates": 3000,
+            "learning_starts": 1000,
+            "epsilon_start": 0.05,
+            "epsilon_end": 0.001,
+            "epsilon_anneal_frames": 20_000,
+            "train_frequency": 2,
+            "target_update_interval": 500,
+            "buffer_size": 100_000,
+            "time_limit_min": 10.0,
+            "checkpoint_interval": 5000,
+        },
+    },
+}
+"""Preset name → observation mode → field overrides of the :class:`TrainConfig` defaults."""
+
+
+def preset(name: str, obs_mode: str = "pixels") -> TrainConfig:
+    """The configuration of a preset for an observation mode.
+
+    Parameters
+    ----------
+    name : {"paper", "fast"}
+        Preset.
+    obs_mode : {"pixels", "state"}, default "pixels"
+        Observation; with ``state`` the network is an MLP on the unstacked state vector.
+
+    Returns
+    -------
+    TrainConfig
+        The preset's configuration.
+    """
+    if name not in PRESETS:
+        raise ValueError(f"preset = {name!r}: expected one of {', '.join(PRESETS)}")
+    if obs_mode not in PRESETS[name]:
+        raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
+    return TrainConfig().replace(obs_mode=obs_mode, **PRESETS[name][obs_mode])
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read training parameters from a TOML file (a flat table, or a ``[train]`` table).
+
+    Raises
+    ------
+    CellsimError
+        If the file is missing or not valid TOML (one line).
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CellsimError(f"config file not found: {p}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise CellsimError(f"config file {p} is not valid TOML: {exc}") from None
+    table = data.get("train", data)
+    if not isinstance(table, dict):
+        raise CellsimError(f"config file {p}: [train] must be a table")
+    return dict(table)
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, str]:
+    """Parse ``key=value`` strings from ``--set``."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set {item!r}: expected key=value")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def build_config(
+    preset_name: str = "paper",
+    obs_mode: str = "pixels",
+    toml_path: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> TrainConfig:
+    """Preset, then TOML, then explicit overrides (later ones win).
+
+    Parameters
+    ----------
+    preset_name : str, default "paper"
+        ``paper`` or ``fast``.
+    obs_mode : str, default "pixels"
+        Observation mode selecting the preset's variant.
+    toml_path : path, optional
+        TOML file of field values.
+    overrides : mapping, optional
+        Field values (strings are coerced).
+
+    Returns
+    -------
+    TrainConfig
+        The validated configuration.
+    """
+    cfg = preset(preset_name, obs_mode)
+    if toml_path is not None:
+        cfg = cfg.replace(**load_toml(toml_path))
+    if overrides:
+        cfg = cfg.replace(**dict(overrides))
+    return cfg

@@ -1,0 +1,184 @@
+"""Q-networks by name: the paper's Fig. 4 CNN, the Nature-DQN CNN and an MLP for state vectors.
+
+Every network maps a batch of observations to one Q-value per action (no activation on the
+output). Pixel networks take the raw ``uint8`` stack ``(B, stack, 80, 80)`` and scale it to
+[0, 1] themselves, so that replay memories keep ``uint8`` and the conversion to float happens on
+the sampled batch only. The MLP flattens ``(B, stack, D)`` or ``(B, D)`` state vectors.
+
+Networks are built by name through :data:`NETWORKS` / :func:`make_network`, so a configuration
+file says ``network = "paper"`` rather than importing a class.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import torch
+from torch import nn
+
+__all__ = [
+    "NETWORKS",
+    "MLPQNetwork",
+    "NatureQNetwork",
+    "PaperQNetwork",
+    "make_network",
+]
+
+
+def _conv_out(module: nn.Module, obs_shape: Sequence[int]) -> int:
+    with torch.no_grad():
+        return int(module(torch.zeros(1, *obs_shape)).numel())
+
+
+class PaperQNetwork(nn.Module):
+    """The Q-network of the paper's Fig. 4 (the classic 80×80×4 DQN).
+
+    conv 8×8 stride 4, 32 channels → max-pool 2×2 → conv 4×4 stride 2, 64 → conv 3×3 stride 1,
+    64 → fully connected 512 → one Q-value per action, with a ReLU after every layer but the last.
+    Convolutions use "same" padding as in the classic TensorFlow implementation of this network,
+    so an 80×80 input gives 20×20 → 10×10 → 5×5 → 5×5 feature maps (1600 features before the
+    fully connected layer); without padding the last map would be 1×1.
+
+    Parameters
+    ----------
+    obs_shape : sequence of int
+        ``(stack, height, width)``; the paper's is ``(4, 80, 80)``.
+    n_actions : int
+        Number of discrete actions (5).
+    """
+
+    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
+        super().__init__()
+        channels = int(obs_shape[0])
+        self.features = nn.Sequential(
+            nn.Conv2d(channels, 32, kernel_size=8, stride=4, padding=2),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+            nn.Conv2d(32, 64, kernel_size=4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(64, 64, kernel_size=3, stride=1, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        n_features = _conv_out(self.features, obs_shape)
+        self.head = nn.Sequential(nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
+        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
+        return self.head(self.features(x))
+
+
+class NatureQNetwork(nn.Module):
+    """The Nature-DQN CNN (Mnih et al. 2015) on the stacked frames.
+
+    conv 8×8 stride 4, 32 → conv 4×4 stride 2, 64 → conv 3×3 stride 1, 64 → 512 → actions, ReLU
+    after every hidden layer, no padding (80×80 gives 19×19 → 8×8 → 6×6, 2304 features).
+
+    Parameters
+    ----------
+    obs_shape : sequence of int
+        ``(stack, height, width)``.
+    n_actions : int
+        Number of discrete actions.
+    """
+
+    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
+        super().__init__()
+        self.features = nn.Sequential(
+            nn.Conv2d(int(obs_shape[0]), 32, kernel_size=8, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, kernel_size=4, stride=2),
+            nn.ReLU(),
+            nn.Conv2d(64, 64, kernel_size=3, stride=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        n_features = _conv_out(self.features, obs_shape)
+        self.head = nn.Sequential(nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
+        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
+        return self.head(self.features(x))
+
+
+class MLPQNetwork(nn.Module):
+    """A multilayer perceptron on (stacked) state vectors, for ``obs_mode="state"``.
+
+    Parameters
+    ----------
+    obs_shape : sequence of int
+        ``(D,)`` or ``(stack, D)``; the input is flattened.
+    n_actions : int
+        Number of discrete actions.
+    hidden_sizes : sequence of int, default (256, 256)
+        Widths of the hidden layers, each followed by a ReLU.
+    """
+
+    def __init__(
+        self, obs_shape: Sequence[int], n_actions: int, hidden_sizes: Sequence[int] = (256, 256)
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [nn.Flatten()]
+        width = math.prod(int(s) for s in obs_shape)
+        for h in hidden_sizes:
+            layers += [nn.Linear(width, int(h)), nn.ReLU()]
+            width = int(h)
+        layers.append(nn.Linear(width, n_actions))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values ``(B, n_actions)`` of a float batch ``(B, *obs_shape)``."""
+        return self.net(obs.float())
+
+
+NETWORKS: dict[str, Callable[..., nn.Module]] = {
+    "paper": lambda obs_shape, n_actions, **_: PaperQNetwork(obs_shape, n_actions),
+    "nature": lambda obs_shape, n_actions, **_: NatureQNetwork(obs_shape, n_actions),
+    "mlp": lambda obs_shape, n_actions, hidden_sizes=(256, 256), **_: MLPQNetwork(
+        obs_shape, n_actions, hidden_sizes
+    ),
+}
+"""Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN) and ``mlp`` (state)."""
+
+PIXEL_NETWORKS = frozenset({"paper", "nature"})
+"""Names of the networks that read image stacks."""
+
+
+def make_network(
+    name: str, obs_shape: Sequence[int], n_actions: int, hidden_sizes: Sequence[int] = (256, 256)
+) -> nn.Module:
+    """Build a Q-network by name.
+
+    Parameters
+    ----------
+    name : {"paper", "nature", "mlp"}
+        Architecture.
+    obs_shape : sequence of int
+        Shape of one observation (without the batch axis).
+    n_actions : int
+        Number of actions.
+    hidden_sizes : sequence of int, default (256, 256)
+        Hidden widths of the MLP (ignored by the CNNs).
+
+    Returns
+    -------
+    torch.nn.Module
+        The network, on the CPU, in training mode.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or a pixel network given a non-image observation.
+    """
+    if name not in NETWORKS:
+        raise ValueError(f"network = {name!r}: expected one of {', '.join(sorted(NETWORKS))}")
+    if name in PIXEL_NETWORKS and len(obs_shape) != 3:
+        raise ValueError(
+            f"network = {name!r} needs image stacks (stack, H, W), got observation shape "
+            f"{tuple(obs_shape)}: use network = 'mlp' for obs_mode = 'state'"
+        )
+    shape = tuple(int(s) for s in obs_shape)
+    return NETWORKS[name](shape, int(n_actions), hidden_sizes=hidden_sizes)

@@ -1,0 +1,561 @@
+"""Two-step DQN training with prior knowledge (the paper, Sections II-C and III).
+
+Read top to bottom, as CleanRL's ``dqn.py``:
+
+1. **Setup** — one seeding block (numpy ``Generator`` for everything the loop draws, torch for
+   the network init), the env from :func:`cellsim.make_env`, the Q-network and its target, Adam,
+   the replay memory (:class:`agents.dqn.buffers.FrameReplay`) and the demonstration buffer.
+2. **Step 1** (``prior_step1``) — ``pretrain_updates`` updates on batches of demonstrations
+   only; no env interaction.
+3. **Step 2** — ε-greedy interaction starting from step 1's network: ``learning_starts``
+   observation frames, then one batch of ``gradient_steps`` updates every ``train_frequency``
+   env steps; each batch mixes the agent's replay and (``prior_step2``) a fixed share of
+   demonstrations. ε anneals from ``epsilon_start`` to ``epsilon_end`` over
+   ``epsilon_anneal_frames`` frames. A truncated episode (step limit) bootstraps from its final
+   observation; a terminated one (success, out of sight) does not.
+
+The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
+(:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
+``DIR/model.pt`` (and ``DIR/replay.npz``, the replay memory) are written atomically; ``resume``
+continues from there. ``DIR/levels.json`` holds the human (demonstrations) and random levels of
+the paper's Fig. 5/6; ``DIR/summary.json`` the final counters, throughput and time split.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import cellsim
+from agents.dqn.buffers import FrameReplay, MixedSampler
+from agents.dqn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
+from agents.dqn.config import TrainConfig
+from agents.dqn.logging import MetricsLogger
+from agents.dqn.losses import dqn_loss
+from agents.dqn.networks import make_network
+from agents.dqn.schedules import EpsilonSchedule
+from cellsim.errors import CellsimError
+from cellsim.fileio import atomic_path, atomic_write_text
+
+__all__ = ["TrainResult", "demo_levels", "load_demo_arrays", "random_levels", "train"]
+
+DEMOS_FORMAT = "cellsim-demos/1"
+"""Format tag of demonstration files (``docs/INTERFACES.md``)."""
+
+SUCCESS_WINDOW = 100
+"""Episodes in the running success rate of the progress bar (the paper averages per 100)."""
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` produced.
+
+    Attributes
+    ----------
+    out_dir : pathlib.Path
+        Run directory.
+    checkpoint : pathlib.Path
+        ``out_dir / "model.pt"``.
+    summary : dict
+        Content of ``summary.json``: counters, throughput, time split, last-100 metrics.
+    """
+
+    out_dir: Path
+    checkpoint: Path
+    summary: dict[str, Any]
+
+
+# ---------------------------------------------------------------------- demonstrations
+def load_demo_arrays(path: str | Path) -> dict[str, np.ndarray]:
+    """Arrays of a demonstrations ``.npz`` (``docs/INTERFACES.md``), checked for its format tag.
+
+    Raises
+    ------
+    CellsimError
+        If the file is missing, unreadable or not a cellsim demonstrations file.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise CellsimError(f"demonstrations not found: {p}")
+    try:
+        with np.load(p, allow_pickle=False) as npz:
+            data = {k: npz[k] for k in npz.files}
+    except Exception as exc:  # zip / pickle / format errors on a bad file
+        raise CellsimError(f"{p} is not a readable demonstrations file: {exc}") from None
+    fmt = str(data.get("format", ""))
+    if fmt != DEMOS_FORMAT:
+        raise CellsimError(f"{p}: format {fmt!r}, expected {DEMOS_FORMAT!r}")
+    return data
+
+
+def demo_levels(data: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """The human level of Fig. 5/6 from the demonstrations' per-episode arrays."""
+    success = np.asarray(data["episode_success"], dtype=bool)
+    ok = success if success.any() else np.ones_like(success)
+    return {
+        "episodes": len(success),
+        "return": float(np.mean(data["episode_return"])),
+        "success": float(success.mean()),
+        "out_of_sight": float(np.mean(data["episode_out_of_sight"])),
+        "total_force_n": float(np.mean(np.asarray(data["episode_total_force_n"])[ok])),
+        "total_indentation_um": float(
+            np.mean(np.asarray(data["episode_total_indentation_um"])[ok])
+        ),
+        "steps": float(np.mean(data["episode_length"])),
+    }
+
+
+def random_levels(env_kwargs: Mapping[str, Any], episodes: int, seed: int) -> dict[str, float]:
+    """The random level of Fig. 5/6: uniform random actions for ``episodes`` episodes."""
+    env = cellsim.make_env(**{**env_kwargs, "stack": 1})
+    rng = np.random.default_rng([seed, 7919])
+    rows = []
+    for _ in range(episodes):
+        env.reset(seed=int(rng.integers(2**31)))
+        ret = force = ind = 0.0
+        steps = 0
+        while True:
+            _, r, term, trunc, info = env.step(int(rng.integers(env.action_space.n)))
+            ret, force, ind, steps = (
+                ret + r,
+                force + info["force_n"],
+                ind + info["indentation_um"],
+                steps + 1,
+            )
+            if term or trunc:
+                rows.append((ret, info["is_success"], info["out_of_sight"], force, ind, steps))
+                break
+    env.close()
+    arr = np.array(rows, dtype=float).reshape(-1, 6)
+    ok = arr[:, 1] > 0 if (arr[:, 1] > 0).any() else np.ones(len(arr), bool)
+    return {
+        "episodes": int(episodes),
+        "return": float(arr[:, 0].mean()) if len(arr) else math.nan,
+        "success": float(arr[:, 1].mean()) if len(arr) else math.nan,
+        "out_of_sight": float(arr[:, 2].mean()) if len(arr) else math.nan,
+        "total_force_n": float(arr[ok, 3].mean()) if len(arr) else math.nan,
+        "total_indentation_um": float(arr[ok, 4].mean()) if len(arr) else math.nan,
+        "steps": float(arr[:, 5].mean()) if len(arr) else math.nan,
+    }
+
+
+# ---------------------------------------------------------------------- training
+class _Timer:
+    """Accumulated wall time per named section (where the time goes)."""
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float] = {}
+
+    def add(self, name: str, t0: float) -> float:
+        now = time.perf_counter()
+        self.totals[name] = self.totals.get(name, 0.0) + now - t0
+        return now
+
+
+def train(
+    cfg: TrainConfig,
+    out_dir: str | Path,
+    demos: str | Path | Mapping[str, np.ndarray] | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    tensorboard: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> TrainResult:
+    """Run (or resume) the two-step training.
+
+    Parameters
+    ----------
+    cfg : TrainConfig
+        Hyperparameters. On ``resume`` the checkpoint's configuration is used instead.
+    out_dir : path
+        Run directory (created).
+    demos : path or mapping, optional
+        Demonstrations ``.npz`` (or its arrays); required when the variant uses prior knowledge.
+    resume : bool, default False
+        Continue from ``out_dir/model.pt``.
+    progress : bool, default False
+        Show a tqdm progress bar on stderr.
+    tensorboard : bool, default False
+        Also log to TensorBoard (``cellsim[tensorboard]``).
+    log : callable, optional
+        Receives one-line status messages (default: silent).
+
+    Returns
+    -------
+    TrainResult
+        Paths and the summary.
+
+    Raises
+    ------
+    CellsimError
+        Missing demonstrations, an existing run without ``resume``, a bad checkpoint.
+    """
+    say = log or (lambda _msg: None)
+    out = Path(out_dir)
+    ckpt_path = out / "model.pt"
+    replay_path = out / "replay.npz"
+    ckpt: dict[str, Any] | None = None
+    if resume:
+        if not ckpt_path.is_file():
+            raise CellsimError(f"--resume: no checkpoint {ckpt_path} to resume from")
+        ckpt = load_checkpoint(ckpt_path)
+        saved = TrainConfig.from_dict(ckpt["config"])
+        if saved != cfg:
+            say("resume: using the configuration stored in the checkpoint")
+        cfg = saved
+    elif ckpt_path.exists():
+        raise CellsimError(f"{out} already holds a run (model.pt): use --resume or another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CellsimError(f"cannot create the run directory {out}: {exc.strerror}") from None
+    if cfg.uses_demos and demos is None:
+        raise CellsimError(f"variant {cfg.variant!r} needs demonstrations: pass --demos PATH")
+
+    # ---- seeding: one numpy Generator for every draw of the loop, torch for the init
+    torch.set_num_threads(cfg.torch_threads)
+    rng = np.random.default_rng(cfg.seed)
+    torch.manual_seed(cfg.seed)
+
+    # ---- env, networks, optimizer
+    env = cellsim.make_env(**cfg.env_kwargs())
+    obs_shape = tuple(env.observation_space.shape)
+    n_actions = int(env.action_space.n)
+    frame_shape = obs_shape[1:] if cfg.stack > 1 else obs_shape
+    online = make_network(cfg.network, obs_shape, n_actions, hidden_sizes=cfg.hidden_sizes)
+    target = copy.deepcopy(online).requires_grad_(False)
+    optimizer = torch.optim.Adam(online.parameters(), lr=cfg.learning_rate)
+    env_spec = {
+        "env_id": cellsim.ENV_ID,
+        "obs_mode": cfg.obs_mode,
+        "stack": cfg.stack,
+        "obs_shape": list(obs_shape),
+        "n_actions": n_actions,
+        "env_kwargs": cfg.env_kwargs(),
+    }
+
+    # ---- buffers
+    demo_data: Mapping[str, np.ndarray] | None = None
+    demo_buf: FrameReplay | None = None
+    if cfg.uses_demos:
+        demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
+        try:
+            demo_buf = FrameReplay.from_demos(
+                demo_data, cfg.obs_mode, cfg.stack, cfg.gamma, cfg.n_step
+            )
+        except ValueError as exc:
+            raise CellsimError(f"demonstrations {demos}: {exc}") from None
+        if demo_buf.frame_shape != frame_shape:
+            raise CellsimError(
+                f"demonstrations have frames of shape {demo_buf.frame_shape}, the env "
+                f"{frame_shape} (obs_mode {cfg.obs_mode!r})"
+            )
+    replay = FrameReplay(
+        cfg.buffer_size, frame_shape, cfg.stack, env.observation_space.dtype, cfg.gamma, cfg.n_step
+    )
+
+    counters = {"phase": "pretrain", "updates": 0, "pretrain_updates": 0, "env_steps": 0,
+                "episodes": 0, "wall_s": 0.0}  # fmt: skip
+    if not cfg.prior_step1:
+        counters["phase"] = "interact"
+    if ckpt is not None:
+        try:
+            online.load_state_dict(ckpt["network"])
+            target.load_state_dict(ckpt["target"])
+            optimizer.load_state_dict(ckpt["optimizer"])
+            rng.bit_generator.state = ckpt["rng"]["numpy"]
+            torch.set_rng_state(ckpt["rng"]["torch"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise CellsimError(f"{ckpt_path} does not match this run: {exc}") from None
+        counters.update(ckpt["counters"])
+        if counters["phase"] == "interact" and cfg.save_replay and replay_path.is_file():
+            with np.load(replay_path, allow_pickle=False) as npz:
+                if int(npz["env_steps"]) == counters["env_steps"]:
+                    replay.load_state_dict({k: npz[k] for k in npz.files})
+                    say(f"resume: replay memory restored ({replay.size} frames)")
+                else:
+                    say("resume: replay memory is from another step; starting it empty")
+        say(f"resume: {counters['phase']} at update {counters['updates']}, "
+            f"episode {counters['episodes']}")  # fmt: skip
+
+    # ---- levels of Fig. 5/6 (once per run)
+    levels_path = out / "levels.json"
+    if not levels_path.is_file():
+        levels = {"random": random_levels(cfg.env_kwargs(), cfg.random_level_episodes, cfg.seed)}
+        if demo_data is not None and "episode_return" in demo_data:
+            levels["human"] = demo_levels(demo_data)
+        atomic_write_text(levels_path, json.dumps(levels, indent=2) + "\n")
+        atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
+
+    logger = MetricsLogger(
+        out,
+        tensorboard=tensorboard,
+        resume_episodes=counters["episodes"] if ckpt is not None else None,
+        resume_updates=counters["updates"] if ckpt is not None else None,
+    )
+    timer = _Timer()
+    start = time.perf_counter()
+    wall0 = float(counters["wall_s"])
+    deadline = wall0 + 60.0 * cfg.time_limit_min if cfg.time_limit_min > 0 else math.inf
+    stats: dict[str, list[float]] = {k: [] for k in ("loss", "td", "margin", "q", "grad")}
+    last_log = {"t": start, "updates": counters["updates"], "env_steps": counters["env_steps"]}
+    next_ckpt = (counters["updates"] // cfg.checkpoint_interval + 1) * cfg.checkpoint_interval
+    eps_schedule = EpsilonSchedule(
+        cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_frames, cfg.learning_starts
+    )
+
+    def wall() -> float:
+        return wall0 + time.perf_counter() - start
+
+    def save() -> None:
+        t0 = time.perf_counter()
+        counters["wall_s"] = wall()
+        if cfg.save_replay and counters["phase"] == "interact":
+            state = replay.state_dict()
+            with atomic_path(replay_path) as tmp, open(tmp, "wb") as fh:
+                np.savez(fh, env_steps=np.int64(counters["env_steps"]), **state)
+        save_checkpoint(
+            ckpt_path,
+            {
+                "config": cfg.to_dict(),
+                "env_spec": env_spec,
+                "network": online.state_dict(),
+                "target": target.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "counters": dict(counters),
+                "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
+                "cellsim_version": cellsim.__version__,
+            },
+        )
+        logger.flush()
+        timer.add("checkpoint", t0)
+
+    def update(sampler: MixedSampler, epsilon: float) -> None:
+        nonlocal next_ckpt
+        t0 = time.perf_counter()
+        batch = sampler.sample(rng)
+        t0 = timer.add("sample", t0)
+        terms = dqn_loss(
+            online, target, batch, cfg.double_dqn, cfg.huber_delta, cfg.margin_weight, cfg.margin
+        )
+        optimizer.zero_grad(set_to_none=True)
+        terms.total.backward()
+        if cfg.max_grad_norm > 0:
+            grad = float(torch.nn.utils.clip_grad_norm_(online.parameters(), cfg.max_grad_norm))
+        else:
+            grad = math.nan
+        optimizer.step()
+        timer.add("update", t0)
+        counters["updates"] += 1
+        if counters["phase"] == "pretrain":
+            counters["pretrain_updates"] += 1
+        if counters["updates"] % cfg.target_update_interval == 0:
+            target.load_state_dict(online.state_dict())
+        for key, value in zip(
+            ("loss", "td", "margin", "q", "grad"),
+            (terms.total, terms.td, terms.margin, terms.q_mean, grad),
+            strict=True,
+        ):
+            stats[key].append(float(value))
+        if counters["updates"] % cfg.log_interval == 0:
+            now = time.perf_counter()
+            dt = max(now - last_log["t"], 1e-9)
+            logger.losses({
+                "phase": counters["phase"],
+                "update": counters["updates"],
+                "loss": np.mean(stats["loss"]),
+                "td_loss": np.mean(stats["td"]),
+                "margin_loss": np.mean(stats["margin"]),
+                "q_mean": np.mean(stats["q"]),
+                "grad_norm": np.mean(stats["grad"]),
+                "epsilon": epsilon,
+                "env_steps": counters["env_steps"],
+                "updates_per_s": (counters["updates"] - last_log["updates"]) / dt,
+                "env_steps_per_s": (counters["env_steps"] - last_log["env_steps"]) / dt,
+                "wall_s": wall(),
+            })  # fmt: skip
+            for v in stats.values():
+                v.clear()
+            last_log.update(t=now, updates=counters["updates"], env_steps=counters["env_steps"])
+        if counters["updates"] >= next_ckpt:
+            save()
+            next_ckpt += cfg.checkpoint_interval
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(dynamic_ncols=True, leave=True, smoothing=0.05)
+
+    # ---- step 1: demonstrations only, no env interaction
+    stopped_by_time = False
+    if counters["phase"] == "pretrain":
+        assert demo_buf is not None
+        sampler = MixedSampler(None, demo_buf, cfg.batch_size, 1.0)
+        say(f"step 1: {cfg.pretrain_updates} updates on {demo_buf.n_transitions} demonstrations")
+        if bar is not None:
+            bar.reset(total=cfg.pretrain_updates)
+            bar.set_description("step 1 (demos)")
+            bar.update(counters["pretrain_updates"])
+        t_phase = time.perf_counter()
+        u_phase = counters["pretrain_updates"]
+        while counters["pretrain_updates"] < cfg.pretrain_updates:
+            if wall() >= deadline:
+                stopped_by_time = True
+                break
+            update(sampler, cfg.epsilon_start)
+            if bar is not None:
+                bar.update(1)
+        timer.totals["pretrain_wall"] = time.perf_counter() - t_phase
+        timer.totals["pretrain_count"] = counters["pretrain_updates"] - u_phase
+        if not stopped_by_time:
+            counters["phase"] = "interact"
+            save()
+
+    # ---- step 2: interaction, batches mixed with demonstrations
+    recent: deque[tuple[bool, bool]] = deque(maxlen=SUCCESS_WINDOW)
+    if counters["phase"] == "interact" and not stopped_by_time:
+        sampler = MixedSampler(
+            replay, demo_buf if cfg.prior_step2 else None, cfg.batch_size, cfg.demo_fraction
+        )
+        say(
+            f"step 2: interacting ({sampler.n_agent} agent + {sampler.n_demo} demonstration "
+            f"samples per batch)"
+        )
+        if bar is not None:
+            total = cfg.train_episodes or None
+            bar.reset(total=total)
+            bar.set_description("step 2 (episodes)")
+            bar.update(counters["episodes"])
+        t_phase = time.perf_counter()
+        s_phase, u_phase = counters["env_steps"], counters["updates"]
+        last_bar = time.perf_counter()
+
+        def new_episode() -> np.ndarray:
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            replay.start_episode(obs)
+            return obs
+
+        obs = new_episode()
+        ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
+        online_act = online
+        while True:
+            if (cfg.train_episodes and counters["episodes"] >= cfg.train_episodes) or (
+                cfg.train_env_steps and counters["env_steps"] >= cfg.train_env_steps
+            ):
+                break
+            if wall() >= deadline:
+                stopped_by_time = True
+                break
+            t0 = time.perf_counter()
+            epsilon = eps_schedule(counters["env_steps"])
+            if rng.random() < epsilon:
+                action = int(rng.integers(n_actions))
+            else:
+                with torch.inference_mode():
+                    action = int(online_act(torch.as_tensor(obs).unsqueeze(0)).argmax())
+            t0 = timer.add("act", t0)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            t0 = timer.add("env", t0)
+            replay.add(action, reward, next_obs, terminated, truncated)
+            timer.add("store", t0)
+            counters["env_steps"] += 1
+            ep["return"] += float(reward)
+            ep["force"] += float(info["force_n"])
+            ep["ind"] += float(info["indentation_um"])
+            ep["steps"] += 1
+            if terminated or truncated:
+                counters["episodes"] += 1
+                recent.append((bool(info["is_success"]), bool(info["out_of_sight"])))
+                logger.episode({
+                    "episode": counters["episodes"],
+                    "env_step": counters["env_steps"],
+                    "update": counters["updates"],
+                    "return": ep["return"],
+                    "success": bool(info["is_success"]),
+                    "out_of_sight": bool(info["out_of_sight"]),
+                    "total_force_n": ep["force"],
+                    "total_indentation_um": ep["ind"],
+                    "steps": ep["steps"],
+                    "epsilon": epsilon,
+                    "wall_s": wall(),
+                })  # fmt: skip
+                ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
+                t0 = time.perf_counter()
+                obs = new_episode()
+                timer.add("env", t0)
+                if bar is not None:
+                    bar.update(1)
+                    now = time.perf_counter()
+                    if now - last_bar > 1.0:
+                        dt = max(now - t_phase, 1e-9)
+                        bar.set_postfix(
+                            success=f"{np.mean([s for s, _ in recent]):.0%}",
+                            sps=f"{(counters['env_steps'] - s_phase) / dt:.0f}",
+                            ups=f"{(counters['updates'] - u_phase) / dt:.0f}",
+                            eps=f"{epsilon:.3g}",
+                            refresh=False,
+                        )
+                        last_bar = now
+            else:
+                obs = next_obs
+            if (
+                counters["env_steps"] > cfg.learning_starts
+                and counters["env_steps"] % cfg.train_frequency == 0
+            ):
+                for _ in range(cfg.gradient_steps):
+                    update(sampler, epsilon)
+        timer.totals["interact_wall"] = time.perf_counter() - t_phase
+        timer.totals["interact_steps"] = counters["env_steps"] - s_phase
+        timer.totals["interact_updates"] = counters["updates"] - u_phase
+    if bar is not None:
+        bar.close()
+    counters["phase"] = "done"
+    save()
+    logger.close()
+    env.close()
+
+    summary = _summary(cfg, counters, timer.totals, recent, stopped_by_time)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    say(
+        f"done: {counters['episodes']} episodes, {counters['env_steps']} env steps, "
+        f"{counters['updates']} updates in {counters['wall_s'] / 60:.1f} min → {ckpt_path}"
+    )
+    return TrainResult(out_dir=out, checkpoint=ckpt_path, summary=summary)
+
+
+def _summary(
+    cfg: TrainConfig,
+    counters: Mapping[str, Any],
+    totals: Mapping[str, float],
+    recent: deque[tuple[bool, bool]],
+    stopped_by_time: bool,
+) -> dict[str, Any]:
+    def rate(n: str, t: str) -> float | None:
+        return totals[n] / totals[t] if totals.get(t) else None
+
+    sections = ("act", "env", "store", "sample", "update", "checkpoint")
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "variant": cfg.variant,
+        "obs_mode": cfg.obs_mode,
+        "seed": cfg.seed,
+        "counters": dict(counters),
+        "stopped_by_time_limit": stopped_by_time,
+        "pretrain_updates_per_s": rate("pretrain_count", "pretrain_wall"),
+        "interact_env_steps_per_s": rate("interact_steps", "interact_wall"),
+        "interact_updates_per_s": rate("interact_updates", "interact_wall"),
+        "time_s": {k: round(totals.get(k, 0.0), 3) for k in sections},
+        "last_100_success_rate": float(np.mean([s for s, _ in recent])) if recent else None,
+        "last_100_out_of_sight_rate": float(np.mean([o for _, o in recent])) if recent else None,
+    }

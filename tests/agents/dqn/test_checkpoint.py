@@ -1,0 +1,92 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from agents.dqn.checkpoint import load_checkpoint, load_policy, save_checkpoint
+from agents.dqn.config import preset
+from agents.dqn.networks import make_network
+from cellsim.errors import CellsimError
+
+
+def _save(path, obs_mode="state"):
+    cfg = preset("fast", obs_mode).replace(hidden_sizes=(16, 16))
+    shape = (12,) if obs_mode == "state" else (4, 80, 80)
+    torch.manual_seed(0)
+    net = make_network(cfg.network, shape, 5, hidden_sizes=cfg.hidden_sizes)
+    save_checkpoint(
+        path,
+        {
+            "config": cfg.to_dict(),
+            "env_spec": {"obs_mode": obs_mode, "stack": cfg.stack, "obs_shape": list(shape),
+                         "n_actions": 5, "env_kwargs": cfg.env_kwargs()},
+            "network": net.state_dict(),
+            "counters": {"phase": "done", "updates": 3},
+        },
+    )  # fmt: skip
+    return net, shape
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "pixels"])
+def test_round_trip_gives_the_same_greedy_policy(tmp_path, obs_mode):
+    path = tmp_path / "model.pt"
+    net, shape = _save(path, obs_mode)
+    rng = np.random.default_rng(0)
+    if obs_mode == "state":
+        obs = rng.normal(size=(20, *shape)).astype(np.float32)
+    else:
+        obs = rng.integers(0, 256, size=(20, *shape), dtype=np.uint8)
+    with torch.no_grad():
+        expected = net(torch.as_tensor(obs)).argmax(1).numpy()
+    for source in (path, path.read_bytes()):
+        policy = load_policy(source, threads=None)
+        assert policy.obs_mode == obs_mode and policy.stack == (1 if obs_mode == "state" else 4)
+        got = np.array([policy.act(o, None) for o in obs])
+        np.testing.assert_array_equal(got, expected)
+    assert load_checkpoint(path)["counters"]["updates"] == 3
+
+
+def test_corrupt_truncated_and_foreign_files_give_one_line_errors(tmp_path):
+    good = tmp_path / "model.pt"
+    _save(good)
+    data = good.read_bytes()
+    cases = {
+        "garbage.pt": b"not a checkpoint at all",
+        "truncated.pt": data[: len(data) // 2],
+    }
+    for name, content in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(CellsimError, match="not a readable checkpoint") as info:
+            load_policy(tmp_path / name)
+        assert "\n" not in str(info.value)
+    torch.save({"format": "something-else"}, tmp_path / "foreign.pt")
+    with pytest.raises(CellsimError, match="not a cellsim DQN checkpoint"):
+        load_policy(tmp_path / "foreign.pt")
+    with pytest.raises(CellsimError, match="not found"):
+        load_policy(tmp_path / "missing.pt")
+
+
+def test_mismatched_weights_are_reported(tmp_path):
+    path = tmp_path / "model.pt"
+    _save(path)
+    ckpt = load_checkpoint(path)
+    ckpt["config"]["hidden_sizes"] = [32, 32]  # the stored weights are 16 wide
+    save_checkpoint(path, ckpt)
+    with pytest.raises(CellsimError, match="does not match"):
+        load_policy(path)
+
+
+def test_save_is_atomic(tmp_path, monkeypatch):
+    path = tmp_path / "model.pt"
+    _save(path)
+    before = path.read_bytes()
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch, "save", boom)
+    with pytest.raises(KeyboardInterrupt):
+        _save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt"]

@@ -1,0 +1,77 @@
+from __future__ import annotations
+
+import pytest
+
+from agents.dqn.config import (
+    VARIANTS,
+    TrainConfig,
+    build_config,
+    load_toml,
+    parse_overrides,
+    preset,
+)
+from cellsim.errors import CellsimError
+
+
+def test_paper_preset_is_the_paper():
+    cfg = preset("paper", "pixels")
+    assert (cfg.stack, cfg.network, cfg.batch_size, cfg.demo_fraction) == (4, "paper", 64, 0.4)
+    assert (cfg.buffer_size, cfg.learning_starts, cfg.pretrain_updates) == (50_000, 5000, 10**6)
+    assert (cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_frames) == (0.2, 1e-4, 200_000)
+    assert cfg.train_episodes == 9000 and cfg.variant == "both"
+    assert not cfg.double_dqn and cfg.n_step == 1 and cfg.margin_weight == 0.0
+
+
+@pytest.mark.parametrize("name", ["paper", "fast"])
+@pytest.mark.parametrize("obs", ["pixels", "state"])
+def test_presets_are_valid_for_both_observations(name, obs):
+    cfg = preset(name, obs)
+    assert cfg.obs_mode == obs
+    assert (cfg.network == "mlp") == (obs == "state")
+    assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_overrides_are_coerced_and_validated():
+    cfg = build_config("fast", "state", overrides=parse_overrides(
+        ["hidden_sizes=64,32", "double_dqn=no", "pretrain_updates=1e3", "learning_rate=3e-4"]
+    ))  # fmt: skip
+    assert cfg.hidden_sizes == (64, 32)
+    assert cfg.double_dqn is False
+    assert cfg.pretrain_updates == 1000
+    assert cfg.learning_rate == pytest.approx(3e-4)
+    with pytest.raises(ValueError, match="did you mean gamma"):
+        cfg.replace(gama=0.9)
+    with pytest.raises(ValueError, match=r"gamma = 2\.0"):
+        cfg.replace(gamma=2)
+    with pytest.raises(ValueError, match="batch_size"):
+        cfg.replace(batch_size="many")
+    with pytest.raises(ValueError, match="key=value"):
+        parse_overrides(["gamma"])
+    with pytest.raises(ValueError, match="mlp"):
+        cfg.replace(network="paper")
+
+
+def test_variants_set_the_prior_flags():
+    for name, (s1, s2) in VARIANTS.items():
+        cfg = TrainConfig(prior_step1=s1, prior_step2=s2)
+        assert cfg.variant == name
+        assert cfg.uses_demos == (s1 or s2)
+
+
+def test_toml_config(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text("[train]\nbatch_size = 32\ndouble_dqn = true\nhidden_sizes = [8, 8]\n")
+    cfg = build_config("paper", "state", toml_path=path, overrides={"batch_size": "16"})
+    assert cfg.batch_size == 16  # --set wins over the file
+    assert cfg.double_dqn and cfg.hidden_sizes == (8, 8)
+    (tmp_path / "bad.toml").write_text("batch_size = = 3")
+    with pytest.raises(CellsimError, match="not valid TOML"):
+        load_toml(tmp_path / "bad.toml")
+    with pytest.raises(CellsimError, match="not found"):
+        load_toml(tmp_path / "missing.toml")
+
+
+def test_describe_lists_every_field_with_help():
+    text = TrainConfig.describe()
+    for name in TrainConfig.__dataclass_fields__:
+        assert f"  {name} (default" in text
