@@ -146,8 +146,8 @@ class FrameRenderer:
             img, [np.array(pip, dtype=np.int32)], colours["injection"], cv2.LINE_AA, _SHIFT
         )
 
-    def _static_grey(self, world: World) -> np.ndarray:
-        """Grey layer without the injection pipette, supersampled then area-averaged; cached."""
+    def _static_grey(self, world: World) -> tuple[np.ndarray, np.ndarray]:
+        """Grey scene without the injection pipette: (frame, ×4 supersampled); cached."""
         angle = world.major_axis_angle_rad
         cached = self._layers.get("grey")
         if cached is not None and cached[0] is world and cached[1] == angle:
@@ -155,21 +155,21 @@ class FrameRenderer:
         big = FrameRenderer(self.size_px * SUPERSAMPLE)
         hi = big._cell_layer(world, GREY_LEVELS, "grey-hi")
         img = cv2.resize(hi, (self.size_px, self.size_px), interpolation=cv2.INTER_AREA)
-        self._layers["grey"] = (world, angle, img)
-        return img
+        self._layers["grey"] = (world, angle, (img, hi))
+        return img, hi
 
-    def _pipette_band(self, img: np.ndarray, world: World) -> None:
-        """Composite the injection pipette with exact area coverage (1/16-px resolution).
+    def _pipette_band(self, img: np.ndarray, hi: np.ndarray, world: World) -> None:
+        """Draw the injection pipette with exact area coverage (1/16-px resolution).
 
-        Only the rows the pipette spans are drawn: supersampled ×4 without anti-aliasing, then
-        averaged, so a 1 µm move (a quarter pixel) always changes the coverage of its edges.
+        Only the rows the pipette spans are redrawn: the pipette is filled into those rows of the
+        ×4 supersampled scene, which are then area-averaged into the frame, so a 1 µm move (a
+        quarter pixel) always changes the grey level along its edges.
         """
-        tx, ty = world.tip_um
+        ty = world.tip_um[1]
         d = world.params.pipettes.injection_outer_diameter_um
         k = self._px_per_um
-        r_top = math.floor((self._y1 - (ty + d)) * k)
-        r_bot = math.ceil((self._y1 - ty) * k)
-        r0, r1 = max(r_top, 0), min(r_bot, self.size_px)
+        r0 = max(math.floor((self._y1 - (ty + d)) * k), 0)
+        r1 = min(math.ceil((self._y1 - ty) * k), self.size_px)
         if r1 <= r0:
             return
         s = SUPERSAMPLE
@@ -177,12 +177,11 @@ class FrameRenderer:
         ox = -self._x0 * k * s * _SCALE - 0.5 * _SCALE
         oy = (self._y1 * k - r0) * s * _SCALE - 0.5 * _SCALE
         pts = [(round(x * ks + ox), round(oy - y * ks)) for x, y in world.pipette_vertices_um()]
-        mask = np.zeros(((r1 - r0) * s, self.size_px * s), dtype=np.uint8)
-        cv2.fillPoly(mask, [np.array(pts, dtype=np.int32)], 255, cv2.LINE_8, _SHIFT)
-        cov = cv2.resize(mask, (self.size_px, r1 - r0), interpolation=cv2.INTER_AREA)
-        band = img[r0:r1].astype(np.uint16)
-        c16 = cov.astype(np.uint16)
-        img[r0:r1] = (band * (255 - c16) + GREY_LEVELS["injection"] * c16 + 127) // 255
+        band = hi[r0 * s : r1 * s].copy()
+        cv2.fillPoly(
+            band, [np.array(pts, dtype=np.int32)], GREY_LEVELS["injection"], cv2.LINE_8, _SHIFT
+        )
+        img[r0:r1] = cv2.resize(band, (self.size_px, r1 - r0), interpolation=cv2.INTER_AREA)
 
     def abstract_frame(self, world: World) -> np.ndarray:
         """The agent's abstract frame of Fig. 3(q).
@@ -197,8 +196,9 @@ class FrameRenderer:
         ndarray of uint8, shape (size_px, size_px)
             Grey levels from :data:`GREY_LEVELS`.
         """
-        img = self._static_grey(world).copy()
-        self._pipette_band(img, world)
+        low, hi = self._static_grey(world)
+        img = low.copy()
+        self._pipette_band(img, hi, world)
         return img
 
     def rgb_frame(self, world: World, overlay: Mapping[str, float] | None = None) -> np.ndarray:
