@@ -51,7 +51,9 @@ def test_sb3_check_env_and_dqn_cnn_learns():
     model.learn(total_timesteps=300)
     assert model.num_timesteps == 300
     after = list(model.q_net.parameters())
-    assert any(not np.allclose(b.numpy(), a.detach().numpy()) for b, a in zip(before, after))
+    assert any(
+        not np.allclose(b.numpy(), a.detach().numpy()) for b, a in zip(before, after, strict=True)
+    )
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
     assert 0 <= int(action) < 5
@@ -75,7 +77,7 @@ def test_same_seed_same_episode(obs_mode):
     a = rollout(CellRotationEnv(obs_mode=obs_mode), seed=11)
     b = rollout(CellRotationEnv(obs_mode=obs_mode), seed=11)
     assert len(a) == len(b)
-    for (oa, ra, ia), (ob, rb, ib) in zip(a, b):
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
         assert np.array_equal(oa, ob) and ra == rb and ia == ib
 
 
@@ -181,7 +183,7 @@ def test_approach_and_retreat_terms():
 
 def poke_top(env, depth):
     b = env.params.cell.semi_minor_um
-    steps = int(round(env.world.tip_um[1] - (b - depth)))
+    steps = round(env.world.tip_um[1] - (b - depth))
     for _ in range(steps):
         out = env.step(2)
     return out

@@ -60,7 +60,7 @@ def test_flat_round_trip_and_replace():
     ],
 )
 def test_every_field_rejects_out_of_physics_values(field, value, fragment):
-    with pytest.raises(ValueError, match=None) as info:
+    with pytest.raises(ValueError) as info:
         SimParams().replace(**{field: value})
     message = str(info.value)
     assert fragment in message and field in message and "\n" not in message
@@ -74,9 +74,9 @@ def test_non_numbers_are_rejected():
 
 
 def test_cross_field_constraints():
-    with pytest.raises(ValueError, match="polar_body_diameter_um .* smaller than"):
+    with pytest.raises(ValueError, match=r"polar_body_diameter_um .* smaller than"):
         CellParams(polar_body_diameter_um=130.0, cell_minor_axis_um=125.0)
-    with pytest.raises(ValueError, match="holding_inner_radius_um .* smaller than"):
+    with pytest.raises(ValueError, match=r"holding_inner_radius_um .* smaller than"):
         PipetteParams(holding_inner_radius_um=60.0)
 
 
@@ -98,13 +98,13 @@ def test_ranges_sample_within_bounds_and_deterministic():
 
 
 def test_ranges_validation():
-    with pytest.raises(ValueError, match="low 2.0 is above high 1.0"):
+    with pytest.raises(ValueError, match=r"low 2.0 is above high 1.0"):
         ParamRanges(ranges={"ellipticity": (2.0, 1.0)})
-    with pytest.raises(ValueError, match="ellipticity = 0.5 is outside"):
+    with pytest.raises(ValueError, match=r"ellipticity = 0.5 is outside"):
         ParamRanges(ranges={"ellipticity": (0.5, 1.0)})
     with pytest.raises(ValueError, match="unknown range stiffness"):
         ParamRanges(ranges={"stiffness": (1.0, 2.0)})
-    with pytest.raises(ValueError, match="expected \\(low, high\\)"):
+    with pytest.raises(ValueError, match=r"expected \(low, high\)"):
         ParamRanges(ranges={"ellipticity": 1.0})
 
 
@@ -149,5 +149,5 @@ def test_preset_errors(tmp_path):
         load_preset(extra)
     wrong = tmp_path / "wrong.toml"
     wrong.write_text("[params]\npoisson_ratio = 0.7\n")
-    with pytest.raises(ValueError, match="poisson_ratio = 0.7"):
+    with pytest.raises(ValueError, match=r"poisson_ratio = 0.7"):
         load_preset(wrong)
