@@ -138,9 +138,12 @@ class LocalBackend:
             if finished:
                 pool.shutdown(wait=True)
             else:  # interrupted or failed: stop the workers now, the running cells are lost
+                procs = list((getattr(pool, "_processes", None) or {}).values())
                 pool.shutdown(wait=False, cancel_futures=True)
-                for proc in list(getattr(pool, "_processes", {}).values()):
+                for proc in procs:
                     proc.terminate()
+                for proc in procs:
+                    proc.join(timeout=5.0)
 
 
 class RayBackend:
