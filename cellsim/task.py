@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -111,9 +112,8 @@ class RewardWeights:
                 raise ValueError(f"reward weight {name} = {value!r} must be finite")
 
 
-@dataclass(frozen=True)
-class TaskStep:
-    """Result of one :meth:`CellRotationTask.step`.
+class TaskStep(NamedTuple):
+    """Result of one :meth:`CellRotationTask.step` (an immutable record, built every step).
 
     Attributes
     ----------

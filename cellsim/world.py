@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import pymunk
 
@@ -68,12 +68,12 @@ _CAT_CELL, _CAT_POLAR, _CAT_HOLDING, _CAT_PIPETTE = 1, 2, 4, 8
 _TYPE_CELL, _TYPE_HOLDING, _TYPE_PIPETTE = 1, 2, 3
 
 
-@dataclass(frozen=True)
-class MoveResult:
-    """What happened during one :meth:`World.move`.
+class MoveResult(NamedTuple):
+    """What happened during one :meth:`World.move` (an immutable record).
 
     Contact quantities are measured after the pipette's translation and before this move's
-    rotation, i.e. at the configuration where Eq. 4 is decided.
+    rotation, i.e. at the configuration where Eq. 4 is decided. A named tuple rather than a
+    frozen dataclass because one is made every step (it is several times cheaper to build).
 
     Attributes
     ----------
