@@ -289,3 +289,29 @@ def test_env_pickles_mid_episode():
     a = [env.step(a)[1:4] for a in (3, 3, 2, 2)]
     b = [clone.step(a)[1:4] for a in (3, 3, 2, 2)]
     assert a == b
+
+
+def test_reset_from_a_scene_file(tmp_path):
+    from cellsim.scene import Scene, save_scene
+
+    path = tmp_path / "cell.json"
+    save_scene(
+        Scene(
+            params={"cell_minor_axis_um": 122.0, "ellipticity": 1.03},
+            major_axis_angle_deg=20.0,
+            polar_angle_deg=-135.0,
+            pipette_tip_um=(160.0, 40.0),
+            source={"image": "oocyte.png"},
+        ),
+        path,
+    )
+    env = CellRotationEnv()
+    _, info = env.reset(seed=0, options={"scene": str(path), "polar_angle_deg": -130.0})
+    assert env.params.cell.cell_minor_axis_um == 122.0 and env.params.cell.ellipticity == 1.03
+    assert math.degrees(env.world.major_axis_angle_rad) == pytest.approx(20.0)
+    assert info["pipette_tip_um"] == (160.0, 40.0)
+    assert info["polar_angle_deg"] == pytest.approx(-130.0)  # explicit option wins
+    from cellsim.errors import CellsimError
+
+    with pytest.raises(CellsimError, match="cannot read scene"):
+        env.reset(options={"scene": str(tmp_path / "missing.json")})
