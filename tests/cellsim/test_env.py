@@ -37,6 +37,7 @@ def test_make_by_module_path_and_stacking():
     assert o.shape == (len(STATE_FIELDS),) and o.dtype == np.float32
 
 
+@pytest.mark.slow
 def test_sb3_check_env_and_dqn_cnn_learns():
     from stable_baselines3 import DQN
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
