@@ -1,0 +1,371 @@
+"""Honest scoring of any policy: seeded episodes, the paper's metrics, a Wilson interval.
+
+Every episode's seed derives from one evaluation seed (:func:`episode_seeds`), and a policy's own
+randomness from the episode seed (:func:`policy_rng`), so two evaluations with the same seed agree
+exactly, whatever the number of worker processes. The metrics are those of the paper's Fig. 6:
+success rate, out-of-sight rate, return, steps, and the total force and total indentation summed
+over the steps of an episode (averaged over successful episodes only, as in the paper).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.policies import Policy, make_policy
+
+__all__ = [
+    "SUMMARY_KEYS",
+    "EpisodeMetrics",
+    "EvalReport",
+    "episode_seeds",
+    "evaluate",
+    "make_policy_env",
+    "policy_rng",
+    "run_episode",
+    "summarize",
+    "wilson_interval",
+]
+
+SUMMARY_KEYS: tuple[str, ...] = (
+    "success_rate",
+    "success_ci95",
+    "out_of_sight_rate",
+    "mean_return",
+    "mean_steps",
+    "mean_total_force_n",
+    "mean_total_indentation_um",
+    "episodes",
+)
+"""Keys of :meth:`EvalReport.summary` (the ``cellsim evaluate --json`` keys of DESIGN.md)."""
+
+POLICY_STREAM = 0x5EED
+"""Second word of the seed sequence of a policy's generator (keeps it apart from the env's)."""
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """Outcome of one episode.
+
+    Attributes
+    ----------
+    seed : int
+        The episode's seed (``env.reset(seed=...)``).
+    success : bool
+        The polar body reached three o'clock (within 5°).
+    out_of_sight : bool
+        The pipette tip left the field of view.
+    ret : float
+        Sum of the rewards (Eq. 5).
+    steps : int
+        Steps taken.
+    total_force_n : float
+        Sum over the steps of F_I (``info["force_n"]``) [N].
+    total_indentation_um : float
+        Sum over the steps of the indentation (``info["indentation_um"]``) [µm].
+    """
+
+    seed: int
+    success: bool
+    out_of_sight: bool
+    ret: float
+    steps: int
+    total_force_n: float
+    total_indentation_um: float
+
+
+def episode_seeds(seed: int, n: int) -> list[int]:
+    """The seeds of an evaluation's episodes, each from ``SeedSequence([seed, i])``.
+
+    Parameters
+    ----------
+    seed : int
+        Evaluation seed (≥ 0).
+    n : int
+        Number of episodes.
+
+    Returns
+    -------
+    list of int
+        ``n`` seeds in [0, 2⁶³); episode i's seed does not depend on ``n``.
+    """
+    seed, n = _check_int("seed", seed, 0), _check_int("episodes", n, 0)
+    return [
+        int(np.random.SeedSequence([seed, i]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+        for i in range(n)
+    ]
+
+
+def policy_rng(seed: int) -> np.random.Generator:
+    """The generator a policy gets for the episode of seed ``seed`` (independent of the env's)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), POLICY_STREAM]))
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate (95 % for z = 1.96).
+
+    Parameters
+    ----------
+    successes : int
+        Successful episodes.
+    n : int
+        Episodes (≥ 1).
+    z : float, default 1.96
+        Normal quantile.
+
+    Returns
+    -------
+    tuple of float
+        (low, high), within [0, 1].
+    """
+    if n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"wilson_interval: need 0 ≤ successes ≤ n and n ≥ 1, got {successes}/{n}")
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    """The episodes of an evaluation and their summary.
+
+    Attributes
+    ----------
+    episodes : list of EpisodeMetrics
+        One entry per episode, in seed order.
+    policy : str
+        Name of the evaluated policy.
+    seed : int
+        Evaluation seed.
+    """
+
+    episodes: list[EpisodeMetrics]
+    policy: str = ""
+    seed: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        """The metrics of DESIGN.md (``cellsim evaluate --json``), keys :data:`SUMMARY_KEYS`.
+
+        ``mean_total_force_n`` and ``mean_total_indentation_um`` are over successful episodes
+        only (None when none succeeded); the other means are over all episodes.
+        """
+        eps = self.episodes
+        n = len(eps)
+        if n == 0:
+            raise ValueError("EvalReport has no episodes")
+        wins = [e for e in eps if e.success]
+        lo, hi = wilson_interval(len(wins), n)
+        return {
+            "success_rate": len(wins) / n,
+            "success_ci95": [lo, hi],
+            "out_of_sight_rate": sum(e.out_of_sight for e in eps) / n,
+            "mean_return": math.fsum(e.ret for e in eps) / n,
+            "mean_steps": sum(e.steps for e in eps) / n,
+            "mean_total_force_n": (
+                math.fsum(e.total_force_n for e in wins) / len(wins) if wins else None
+            ),
+            "mean_total_indentation_um": (
+                math.fsum(e.total_indentation_um for e in wins) / len(wins) if wins else None
+            ),
+            "episodes": n,
+        }
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One dict per episode (the :class:`EpisodeMetrics` fields), e.g. for a CSV file."""
+        return [asdict(e) for e in self.episodes]
+
+
+def make_policy_env(policy: Policy, obs_mode: str | None = None, **env_kwargs: Any) -> Any:
+    """The env a policy needs: ``cellsim.make_env(stack=policy.stack, obs_mode=...)``.
+
+    Parameters
+    ----------
+    policy : Policy
+        Supplies ``stack`` and the default ``obs_mode``.
+    obs_mode : str, optional
+        Override of the observation (only for policies that ignore it, such as the expert).
+    **env_kwargs
+        Further arguments of :class:`cellsim.env.CellRotationEnv`.
+    """
+    import cellsim
+
+    if "obs_mode" in env_kwargs or "stack" in env_kwargs:
+        raise ValueError("env_kwargs must not set obs_mode or stack: the policy decides them")
+    return cellsim.make_env(
+        stack=policy.stack, obs_mode=obs_mode or policy.obs_mode, **dict(env_kwargs)
+    )
+
+
+def run_episode(policy: Policy, env: Any, seed: int) -> EpisodeMetrics:
+    """Play one episode of ``policy`` in ``env`` from ``env.reset(seed=seed)``.
+
+    Parameters
+    ----------
+    policy : Policy
+        Reset with :func:`policy_rng` of the seed, then asked for every action.
+    env : gymnasium.Env
+        The (possibly wrapped) cell-rotation env; ``policy.act`` gets ``env.unwrapped``.
+    seed : int
+        Episode seed.
+
+    Returns
+    -------
+    EpisodeMetrics
+    """
+    obs, info = env.reset(seed=int(seed))
+    policy.reset(policy_rng(seed))
+    base = env.unwrapped
+    ret = force = indentation = 0.0
+    steps = 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs, base))
+        ret += float(reward)
+        force += info["force_n"]
+        indentation += info["indentation_um"]
+        steps += 1
+        if terminated or truncated:
+            break
+    return EpisodeMetrics(
+        seed=int(seed),
+        success=bool(info["is_success"]),
+        out_of_sight=bool(info["out_of_sight"]),
+        ret=ret,
+        steps=steps,
+        total_force_n=force,
+        total_indentation_um=indentation,
+    )
+
+
+def _run_seeds(
+    policy: str | Policy,
+    policy_options: Mapping[str, Any],
+    obs_mode: str | None,
+    env_kwargs: Mapping[str, Any],
+    seeds: Sequence[int],
+) -> list[EpisodeMetrics]:
+    """Run episodes in this process (the worker function of :func:`evaluate`)."""
+    pol = make_policy(policy, **policy_options) if isinstance(policy, str) else policy
+    env = make_policy_env(pol, obs_mode, **env_kwargs)
+    try:
+        return [run_episode(pol, env, s) for s in seeds]
+    finally:
+        env.close()
+
+
+def _chunks(seeds: list[int], parts: int) -> list[list[int]]:
+    size = max(1, math.ceil(len(seeds) / parts))
+    return [seeds[i : i + size] for i in range(0, len(seeds), size)]
+
+
+def evaluate(
+    policy: str | Policy,
+    episodes: int,
+    seed: int,
+    workers: int = 1,
+    env_kwargs: Mapping[str, Any] | None = None,
+    *,
+    policy_options: Mapping[str, Any] | None = None,
+    obs_mode: str | None = None,
+    progress: bool = False,
+) -> EvalReport:
+    """Evaluate a policy on ``episodes`` seeded episodes.
+
+    Parameters
+    ----------
+    policy : str or Policy
+        A :func:`agents.policies.make_policy` spec (``expert``, ``noisy-expert``, ``naive``,
+        ``random``, ``PATH.pt``) or a policy object (pickled to the workers when ``workers > 1``).
+    episodes : int
+        Number of episodes (≥ 1).
+    seed : int
+        Evaluation seed (≥ 0); episode seeds are :func:`episode_seeds` ``(seed, episodes)``.
+    workers : int, default 1
+        Worker processes (``spawn`` context); the results do not depend on it.
+    env_kwargs : mapping, optional
+        Arguments of :class:`cellsim.env.CellRotationEnv`, e.g.
+        ``{"ranges": ParamRanges(...)}``; a range ``(v, v)`` pins a parameter.
+    policy_options : mapping, optional
+        Options of the policy when ``policy`` is a name (e.g. ``{"action_noise": 0.1}``).
+    obs_mode : str, optional
+        Observation override for policies that do not read it (scripted ones).
+    progress : bool, default False
+        Show a tqdm progress bar over episodes.
+
+    Returns
+    -------
+    EvalReport
+    """
+    episodes = _check_int("episodes", episodes, 1)
+    seed = _check_int("seed", seed, 0)
+    workers = _check_int("workers", workers, 1)
+    env_kwargs = dict(env_kwargs or {})
+    policy_options = dict(policy_options or {})
+    if isinstance(policy, str):
+        probe = make_policy(policy, **policy_options)  # fail early, in this process
+        name = probe.name
+    else:
+        probe, name = policy, getattr(policy, "name", type(policy).__name__)
+    seeds = episode_seeds(seed, episodes)
+    bar = _progress_bar(episodes, f"evaluate {name}", progress)
+    results: list[EpisodeMetrics] = []
+    try:
+        if workers == 1 or episodes == 1:
+            env = make_policy_env(probe, obs_mode, **env_kwargs)
+            try:
+                for s in seeds:
+                    results.append(run_episode(probe, env, s))
+                    bar.update(1)
+            finally:
+                env.close()
+        else:
+            job = policy if isinstance(policy, str) else probe
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futures = [
+                    pool.submit(_run_seeds, job, policy_options, obs_mode, env_kwargs, chunk)
+                    for chunk in _chunks(seeds, workers * 4)
+                ]
+                for fut in futures:  # in seed order
+                    part = fut.result()
+                    results.extend(part)
+                    bar.update(len(part))
+    finally:
+        bar.close()
+    return EvalReport(episodes=results, policy=name, seed=seed)
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} = {value!r} must be an integer ≥ {minimum}")
+    if value < minimum:
+        raise ValueError(f"{name} = {value!r} must be ≥ {minimum}")
+    return int(value)
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, desc: str, enabled: bool) -> Any:
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="ep", leave=False)
+
+
+def summarize(reports: Iterable[EvalReport]) -> list[dict[str, Any]]:
+    """Summaries of several reports with their policy names (for tables)."""
+    return [{"policy": r.policy, **r.summary()} for r in reports]
