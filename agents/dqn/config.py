@@ -103,7 +103,7 @@ class TrainConfig:
     margin: float = _f(0.8, "margin of the large-margin loss")
     # --- run
     seed: int = _f(0, "seed of the run (network init, sampling, exploration, episodes)")
-    torch_threads: int = _f(2, "CPU threads for torch")
+    torch_threads: int = _f(1, "CPU threads for torch (1 is fastest on a shared 2-core CPU)")
     checkpoint_interval: int = _f(10_000, "updates between checkpoints (and at the end)")
     log_interval: int = _f(250, "updates between rows of losses.csv")
     random_level_episodes: int = _f(20, "random-policy episodes for the 'random' level of Fig. 5")

@@ -247,8 +247,10 @@ def train(
     # ---- buffers
     demo_data: Mapping[str, np.ndarray] | None = None
     demo_buf: FrameReplay | None = None
-    if cfg.uses_demos:
+    if demos is not None:  # also for the human level of the figures
         demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
+    if cfg.uses_demos:
+        assert demo_data is not None
         try:
             demo_buf = FrameReplay.from_demos(
                 demo_data, cfg.obs_mode, cfg.stack, cfg.gamma, cfg.n_step
@@ -363,7 +365,7 @@ def train(
             target.load_state_dict(online.state_dict())
         for key, value in zip(
             ("loss", "td", "margin", "q", "grad"),
-            (terms.total, terms.td, terms.margin, terms.q_mean, grad),
+            (terms.total.item(), terms.td.item(), terms.margin.item(), terms.q_mean.item(), grad),
             strict=True,
         ):
             stats[key].append(float(value))

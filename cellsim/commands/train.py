@@ -1,0 +1,165 @@
+"""``cellsim train``: two-step DQN training with prior knowledge (the paper, Section III)."""
+
+from __future__ import annotations
+
+import argparse
+
+DESCRIPTION = """\
+Train the paper's DQN agent in two steps. Step 1 trains the Q-network on demonstrations alone
+(no interaction with the simulator); step 2 starts from that network and interacts with
+CellRotation-v0 (ε-greedy), every batch keeping a share of demonstrations (paper: 64 per batch,
+40%% demonstrations).
+
+Presets: 'paper' is the paper's settings (4×80×80 pixels, Fig. 4 network, 1,000,000 step-1
+updates, 9,000 episodes, replay 50,000, ε 0.2 → 0.0001 over 200,000 frames; many hours on a
+CPU); 'fast' is tuned to reach the success goals quickly on a 2-core CPU (10 min with --obs
+state, 60 min with pixels). Any parameter can be changed with --set key=value (repeatable) or a
+TOML file (--config); --help-params lists them all with units and the paper's values.
+
+Writes into --out: model.pt (checkpoint: network, config, env spec; also what --resume needs),
+replay.npz, episodes.csv and losses.csv (metrics), levels.json (human and random levels for
+`cellsim plot`), config.json, summary.json, demos.npz (when recorded here), and tb/ with
+--tensorboard. Without --demos, demonstrations are first recorded with the scripted expert."""
+
+EPILOG = """\
+examples:
+  cellsim train --preset fast --obs state --out runs/state
+  cellsim train --preset fast --obs pixels --demos demos.npz --out runs/pixels --seed 1
+  cellsim train --preset fast --obs state --variant dqn --out runs/plain-dqn
+  cellsim train --out runs/state --resume          (continue a killed run)
+  cellsim train --preset fast --obs state --set double_dqn=false --set n_step=1 --out runs/x"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``train`` sub-command."""
+    p = subparsers.add_parser(
+        "train",
+        help="two-step DQN training with prior knowledge",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", metavar="DIR", help="run directory (created)")
+    p.add_argument(
+        "--preset", choices=("paper", "fast"), default="fast", help="settings (default: fast)"
+    )
+    p.add_argument(
+        "--obs",
+        choices=("pixels", "state"),
+        default="pixels",
+        help="observation: stacked 80×80 frames (the paper's) or state vector (default: pixels)",
+    )
+    p.add_argument(
+        "--demos",
+        metavar="PATH",
+        help="demonstrations .npz from `cellsim demos`; default: record them with the expert",
+    )
+    p.add_argument(
+        "--variant",
+        choices=("both", "step1", "step2", "dqn"),
+        help="prior knowledge in both steps (paper's method), step 1 only, step 2 only, or none "
+        "(plain DQN); default: the preset's (both)",
+    )
+    p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
+    p.add_argument("--config", metavar="TOML", help="TOML file of parameters (a [train] table)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change one parameter, e.g. --set learning_rate=3e-4 (see --help-params)",
+    )
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument(
+        "--tensorboard", action="store_true", help="also log to DIR/tb (cellsim[tensorboard])"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
+    p.add_argument("--json", action="store_true", help="print summary.json on stdout at the end")
+    p.add_argument(
+        "--help-params", action="store_true", help="list every training parameter and exit"
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the training; returns the exit code."""
+    import json
+    import sys
+    from pathlib import Path
+
+    from cellsim.errors import CellsimError
+
+    if args.help_params:
+        from agents.dqn.config import TrainConfig
+
+        print("training parameters (--set KEY=VALUE; defaults are the 'paper' preset's):")
+        print(TrainConfig.describe())
+        return 0
+    if not args.out:
+        raise CellsimError("--out DIR is required")
+    from agents.dqn.config import VARIANTS, build_config, parse_overrides
+    from agents.dqn.train import train
+
+    overrides: dict[str, object] = dict(parse_overrides(args.overrides))
+    if args.variant is not None:
+        overrides["prior_step1"], overrides["prior_step2"] = VARIANTS[args.variant]
+    if args.seed is not None:
+        if args.seed < 0:
+            raise CellsimError(f"--seed {args.seed}: must be ≥ 0")
+        overrides["seed"] = args.seed
+    cfg = build_config(args.preset, args.obs, args.config, overrides)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CellsimError(f"--out {out}: exists and is not a directory")
+    if not args.resume and (out / "model.pt").exists():
+        raise CellsimError(f"{out} already holds a run (model.pt): use --resume or another --out")
+    verbose = not args.quiet
+
+    def say(msg: str) -> None:
+        if verbose:
+            print(msg, file=sys.stderr, flush=True)
+
+    demos = Path(args.demos) if args.demos else None
+    if demos is not None and not demos.is_file():
+        raise CellsimError(f"--demos {demos}: file not found")
+    if demos is None and (out / "demos.npz").is_file():
+        demos = out / "demos.npz"  # recorded by an earlier, interrupted invocation
+    if demos is None and cfg.uses_demos and not args.resume:
+        demos = out / "demos.npz"
+        say(f"recording {cfg.demo_episodes} demonstration episodes with {cfg.demo_policy}")
+        _record_demos(cfg.demo_policy, cfg.demo_episodes, cfg.seed, demos, args.quiet)
+    result = train(
+        cfg,
+        out,
+        demos=demos,
+        resume=args.resume,
+        progress=verbose and sys.stderr.isatty(),
+        tensorboard=args.tensorboard,
+        log=say,
+    )
+    if args.json:
+        print(json.dumps(result.summary, indent=2))
+    else:
+        s = result.summary
+        rate = s.get("last_100_success_rate")
+        shown = "n/a" if rate is None else f"{rate:.0%}"
+        print(f"checkpoint: {result.checkpoint}")
+        print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
+        print(f"success rate over the last 100 training episodes: {shown}")
+        print(f"evaluate with: cellsim evaluate --policy {result.checkpoint} --episodes 1000")
+    return 0
+
+
+def _record_demos(policy: str, episodes: int, seed: int, out: object, quiet: bool) -> None:
+    """Record demonstrations through ``cellsim demos`` (the documented command)."""
+    from cellsim.cli import main
+    from cellsim.errors import CellsimError
+
+    argv = ["demos", "--policy", policy, "--episodes", str(episodes), "--seed", str(seed)]
+    argv += ["--out", str(out)]
+    if quiet:
+        argv.append("--quiet")
+    code = main(argv)
+    if code != 0:
+        raise CellsimError(f"recording demonstrations failed (cellsim demos exit {code})")
