@@ -202,10 +202,9 @@ def _policy(args: argparse.Namespace) -> tuple[str, bytes | None]:
         label = checkpoint_label(path.name, content)
         try:
             load_policy(label, content)
-        except (CellsimError, ValueError):
-            raise
         except Exception as exc:  # a corrupt file can fail deep inside torch.load
-            raise CellsimError(f"--policy {spec}: cannot load checkpoint ({exc})") from None
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise CellsimError(f"--policy {spec}: {first}") from None
         return label, content
     load_policy(spec)
     return spec, None

@@ -8,6 +8,7 @@ from cellsim.sweep.backends import LocalBackend, RayBackend, make_backend
 from cellsim.sweep.cells import SweepTask
 from cellsim.sweep.runner import run_sweep
 from cellsim.sweep.spec import build_cells, parse_params
+from tests.sweep.helpers import expert_sweep, tiny_checkpoint
 
 
 def _threshold_sweep():
@@ -23,12 +24,14 @@ def _threshold_sweep():
     return task, build_cells(axes, seed=1)
 
 
-def test_local_pool_gives_the_in_process_table(tmp_path):
-    task, cells = _threshold_sweep()
+@pytest.mark.parametrize("make", [_threshold_sweep, expert_sweep], ids=["threshold", "expert"])
+def test_local_pool_gives_the_in_process_table(tmp_path, make):
+    task, cells = make()
     one = run_sweep(task, cells, tmp_path / "one.csv", backend=LocalBackend(1))
     two = run_sweep(task, cells, tmp_path / "two.csv", backend=LocalBackend(2))
     assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "two.csv").read_bytes()
     assert one.rows == two.rows
+    assert len({r["seed"] for r in one.rows}) == len(cells)
 
 
 def test_backend_options_are_checked():
@@ -53,9 +56,20 @@ def ray_session():
 
 
 @pytest.mark.slow
-def test_ray_gives_the_local_table(tmp_path, ray_session):
-    task, cells = _threshold_sweep()
-    run_sweep(task, cells, tmp_path / "local.csv", backend=LocalBackend(1))
-    run_sweep(task, cells, tmp_path / "ray.csv", backend=RayBackend(workers=2))
-    assert (tmp_path / "ray.csv").read_bytes() == (tmp_path / "local.csv").read_bytes()
+def test_ray_gives_the_local_tables(tmp_path, ray_session):
+    ckpt = tmp_path / "model.pt"
+    label, content = tiny_checkpoint(ckpt)
+    sweeps = {
+        "threshold": _threshold_sweep(),
+        "expert": expert_sweep(),
+        "dqn": expert_sweep(episodes=2, policy=label, policy_bytes=content),
+    }
+    for name, (task, cells) in sweeps.items():
+        run_sweep(task, cells, tmp_path / f"{name}_local.csv", backend=LocalBackend(1))
+    # The checkpoint reaches the Ray workers through the object store, not the filesystem.
+    ckpt.unlink()
+    for name, (task, cells) in sweeps.items():
+        run_sweep(task, cells, tmp_path / f"{name}_ray.csv", backend=RayBackend(workers=2))
+        local = (tmp_path / f"{name}_local.csv").read_bytes()
+        assert (tmp_path / f"{name}_ray.csv").read_bytes() == local, name
     assert ray_session.is_initialized()  # a session it did not start is left running

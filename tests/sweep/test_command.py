@@ -41,6 +41,37 @@ def test_bad_input_gives_one_line_errors(capsys, tmp_path, argv, needle):
     assert not (tmp_path / "t.csv").exists()
 
 
+def test_unknown_policy_and_corrupt_checkpoint_are_one_line_errors(capsys, tmp_path):
+    argv = ["--param", "mu_holding=0.04:0.06:3", "--out", str(tmp_path / "t.csv")]
+    assert "unknown policy 'smart'" in _fail(capsys, [*argv, "--policy", "smart"])
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00garbage")
+    assert "bad.pt" in _fail(capsys, [*argv, "--policy", str(bad)])
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_expert_sweep_from_the_command_line(capsys, tmp_path):
+    out = tmp_path / "e.csv"
+    argv = ["sweep", "--param", "holding_pressure_pa=3000,5000", "--episodes", "2", "--seed", "9"]
+    assert main([*argv, "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["cells"] == 2 and summary["episodes_per_s"] > 0
+    names, rows = read_table(out)
+    assert names[3:] == [
+        "policy",
+        "episodes",
+        "success_rate",
+        "success_ci95_lo",
+        "success_ci95_hi",
+        "out_of_sight_rate",
+        "mean_return",
+        "mean_steps",
+        "mean_total_force_n",
+        "mean_total_indentation_um",
+    ]
+    assert [r["episodes"] for r in rows] == [2, 2] and {r["policy"] for r in rows} == {"expert"}
+
+
 def test_out_is_required(capsys):
     assert "--out FILE.csv" in _fail(capsys, ["--param", "mu_holding=0.04:0.06:3"])
 
