@@ -1,0 +1,126 @@
+"""``cellsim evaluate``: score a policy on seeded episodes with the paper's metrics."""
+
+from __future__ import annotations
+
+import argparse
+
+from cellsim.commands import _policy_args as common
+
+DESCRIPTION = """\
+Run a policy on N randomised CellRotation-v0 episodes and report the metrics of the paper's
+Fig. 6: success rate (with a 95% Wilson interval), out-of-sight rate, mean return (Eq. 5), mean
+steps, and the mean total force and total indentation summed over an episode's steps (over
+successful episodes only). Episode i's seed derives from --seed, so two runs with the same
+arguments agree exactly, whatever --workers is."""
+
+EPILOG = """\
+examples:
+  cellsim evaluate --policy expert --episodes 1000 --seed 0
+  cellsim evaluate --policy runs/paper/model.pt --episodes 200 --workers 2 --json"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``evaluate`` sub-command."""
+    p = subparsers.add_parser(
+        "evaluate", help="score a policy on seeded episodes", description=DESCRIPTION,
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    p.add_argument("--policy", default="expert", help=common.POLICY_HELP + " (default: expert)")
+    p.add_argument("--episodes", type=int, default=100, help="number of episodes (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed, ≥ 0 (default: 0)")
+    p.add_argument(
+        "--workers", type=int, default=1,
+        help="worker processes; results do not depend on it (default: 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--obs", choices=("pixels", "state"), default=None,
+        help="observation the env produces (default: the policy's own; a checkpoint's is fixed)",
+    )  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument(
+        "--per-episode", default=None, metavar="FILE.csv",
+        help="also write one CSV row per episode (seed, success, return, steps, totals)",
+    )  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    common.add_env_args(p)
+    common.add_noise_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate and print the metrics."""
+    import json
+
+    from agents.evaluate import evaluate
+    from agents.policies import make_policy
+    from cellsim.errors import CellsimError
+
+    common.check_counts(args)
+    options = common.policy_options(args)
+    env_kwargs = common.env_kwargs(args)
+    if args.per_episode is not None:
+        common.check_writable(args.per_episode, "--per-episode")
+    policy = make_policy(args.policy, **options)
+    obs_mode = args.obs
+    if obs_mode is not None and args.policy.endswith(".pt") and obs_mode != policy.obs_mode:
+        raise CellsimError(
+            f"--obs {obs_mode}: the checkpoint was trained on {policy.obs_mode} observations"
+        )
+    report = evaluate(
+        args.policy if args.workers > 1 else policy,
+        args.episodes,
+        args.seed,
+        workers=args.workers,
+        env_kwargs=env_kwargs,
+        policy_options=options,
+        obs_mode=obs_mode,
+        progress=common.show_progress(args),
+    )
+    summary = report.summary()
+    if args.per_episode is not None:
+        _write_csv(args.per_episode, report.rows())
+    if args.json:
+        print(json.dumps({**summary, "policy": report.policy, "seed": args.seed}))
+    else:
+        print(format_table(report.policy, args.seed, summary))
+    return 0
+
+
+def format_table(policy: str, seed: int, s: dict) -> str:
+    """A readable table of an evaluation summary."""
+    lo, hi = s["success_ci95"]
+    force = s["mean_total_force_n"]
+    indent = s["mean_total_indentation_um"]
+    rows = [
+        (
+            "success rate",
+            f"{100 * s['success_rate']:.1f} %  (95% CI {100 * lo:.1f}-{100 * hi:.1f} %)",
+        ),
+        ("out-of-sight rate", f"{100 * s['out_of_sight_rate']:.1f} %"),
+        ("mean return", f"{s['mean_return']:.2f}"),
+        ("mean steps", f"{s['mean_steps']:.1f}"),
+        (
+            "mean total force",
+            "-" if force is None else f"{force * 1e6:.2f} µN  (successful episodes)",
+        ),
+        (
+            "mean total indentation",
+            "-" if indent is None else f"{indent:.0f} µm  (successful episodes)",
+        ),
+    ]
+    width = max(len(r[0]) for r in rows)
+    head = f"policy {policy}: {s['episodes']} episodes, seed {seed}"
+    return "\n".join([head, *(f"  {name:<{width}}  {value}" for name, value in rows)])
+
+
+def _write_csv(path: str, rows: list[dict]) -> None:
+    import csv
+    import io
+
+    from cellsim.fileio import atomic_write_text
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buf.getvalue())

@@ -1,0 +1,80 @@
+"""`cellsim evaluate` and `cellsim demos`: JSON keys, determinism, tables, one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agents.demos import load_demos
+from agents.evaluate import SUMMARY_KEYS, evaluate
+from cellsim.cli import main
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_evaluate_json_keys_and_determinism(capsys):
+    argv = ["evaluate", "--policy", "noisy-expert", "--episodes", "4", "--seed", "9", "--json"]
+    a = _json(capsys, argv)
+    assert set(SUMMARY_KEYS) <= set(a) and a["policy"] == "noisy-expert" and a["seed"] == 9
+    assert a == _json(capsys, argv)
+    assert a["episodes"] == 4 and len(a["success_ci95"]) == 2
+    want = evaluate("noisy-expert", 4, 9).summary()
+    assert {k: a[k] for k in SUMMARY_KEYS} == json.loads(json.dumps(want))
+    other = _json(capsys, [*argv[:-2], "10", "--json"])
+    assert other["mean_return"] != a["mean_return"]
+
+
+def test_evaluate_table_and_per_episode_csv(capsys, tmp_path):
+    csv = tmp_path / "eps.csv"
+    assert (
+        main(["evaluate", "--policy", "expert", "--episodes", "2", "--per-episode", str(csv)]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "success rate" in out and "95% CI" in out and "mean total force" in out
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("seed,success") and len(lines) == 3
+
+
+def test_demos_writes_a_loadable_dataset(capsys, tmp_path):
+    out = tmp_path / "sub" / "d.npz"
+    info = _json(capsys, ["demos", "--policy", "expert", "--episodes", "2", "--seed", "3",
+                          "--out", str(out), "--json"])  # fmt: skip
+    data = load_demos(out)
+    assert data.n_episodes == 2 and data.n_transitions == info["transitions"]
+    assert data.policy == "expert" and info["summary"]["episodes"] == 2
+    assert np.array_equal(data.episode_seed, [e.seed for e in evaluate("expert", 2, 3).episodes])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["evaluate", "--policy", "clever"], "unknown policy 'clever'"),
+        (["evaluate", "--episodes", "0"], "--episodes 0: must be ≥ 1"),
+        (["evaluate", "--workers", "0"], "--workers 0: must be ≥ 1"),
+        (["evaluate", "--policy", "missing.pt"], "does not exist"),
+        (["evaluate", "--policy", "expert", "--hesitation", "0.2"], "only apply to"),
+        (["evaluate", "--policy", "noisy-expert", "--action-noise", "2"], "action_noise"),
+        (["demos", "--episodes", "0", "--out", "x.npz"], "--episodes 0"),
+    ],
+)
+def test_bad_input_is_one_line(capsys, argv, message):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and err.startswith("cellsim ")
+
+
+def test_unwritable_output_is_one_line_in_a_real_process(tmp_path):
+    locked = tmp_path / "dir"
+    locked.mkdir()
+    proc = subprocess.run(
+        [sys.executable, "-m", "cellsim.cli", "demos", "--episodes", "1", "--out", str(locked)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "is a directory" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().count("\n") == 0
