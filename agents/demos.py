@@ -377,9 +377,18 @@ class DemoRecorder:
         """Drop the current, unfinished episode."""
         self._current = None
 
-    def dataset(self) -> DemoDataset:
-        """The finished episodes as one :class:`DemoDataset`."""
-        eps = self._episodes
+    def dataset(self, include_unfinished: bool = False) -> DemoDataset:
+        """The finished episodes as one :class:`DemoDataset`.
+
+        Parameters
+        ----------
+        include_unfinished : bool, default False
+            Also include the current episode if it has steps (its last transition is then
+            neither terminated nor truncated), e.g. when a person closes the window mid-episode.
+        """
+        eps = list(self._episodes)
+        if include_unfinished and self._current is not None and self._current["actions"]:
+            eps.append(self._current)
         if not eps:
             raise CellsimError("no finished episode to save")
         lengths = np.array([len(e["actions"]) for e in eps], dtype=np.int64)
