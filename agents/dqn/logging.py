@@ -23,6 +23,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from cellsim.errors import require
 from cellsim.fileio import atomic_write_text
 
@@ -93,8 +95,10 @@ def read_csv(path: str | Path) -> list[dict[str, str]]:
 def _fmt(value: Any) -> str:
     if isinstance(value, bool):
         return str(int(value))
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else str(value)
+    if isinstance(value, float | np.floating):
+        return repr(float(value)) if math.isfinite(value) else str(float(value))
+    if isinstance(value, np.integer):
+        return str(int(value))
     return str(value)
 
 

@@ -49,9 +49,6 @@ from cellsim.fileio import atomic_path, atomic_write_text
 
 __all__ = ["TrainResult", "demo_levels", "load_demo_arrays", "random_levels", "train"]
 
-DEMOS_FORMAT = "cellsim-demos/1"
-"""Format tag of demonstration files (``docs/INTERFACES.md``)."""
-
 SUCCESS_WINDOW = 100
 """Episodes in the running success rate of the progress bar (the paper averages per 100)."""
 
@@ -77,25 +74,16 @@ class TrainResult:
 
 # ---------------------------------------------------------------------- demonstrations
 def load_demo_arrays(path: str | Path) -> dict[str, np.ndarray]:
-    """Arrays of a demonstrations ``.npz`` (``docs/INTERFACES.md``), checked for its format tag.
+    """Arrays of a demonstrations ``.npz`` (:func:`agents.demos.load_demos`).
 
     Raises
     ------
     CellsimError
         If the file is missing, unreadable or not a cellsim demonstrations file.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise CellsimError(f"demonstrations not found: {p}")
-    try:
-        with np.load(p, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except Exception as exc:  # zip / pickle / format errors on a bad file
-        raise CellsimError(f"{p} is not a readable demonstrations file: {exc}") from None
-    fmt = str(data.get("format", ""))
-    if fmt != DEMOS_FORMAT:
-        raise CellsimError(f"{p}: format {fmt!r}, expected {DEMOS_FORMAT!r}")
-    return data
+    from agents.demos import load_demos
+
+    return load_demos(path).arrays()
 
 
 def demo_levels(data: Mapping[str, np.ndarray]) -> dict[str, float]:

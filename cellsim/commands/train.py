@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 DESCRIPTION = """\
 Train the paper's DQN agent in two steps. Step 1 trains the Q-network on demonstrations alone
@@ -128,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     if demos is None and cfg.uses_demos and not args.resume:
         demos = out / "demos.npz"
         say(f"recording {cfg.demo_episodes} demonstration episodes with {cfg.demo_policy}")
-        _record_demos(cfg.demo_policy, cfg.demo_episodes, cfg.seed, demos, args.quiet)
+        _record_demos(cfg, demos, args.quiet)
     result = train(
         cfg,
         out,
@@ -151,15 +152,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record_demos(policy: str, episodes: int, seed: int, out: object, quiet: bool) -> None:
-    """Record demonstrations through ``cellsim demos`` (the documented command)."""
-    from cellsim.cli import main
-    from cellsim.errors import CellsimError
+DEMO_SEED_OFFSET = 10_000
+"""Demonstrations are recorded with seed ``DEMO_SEED_OFFSET + seed``, so that they do not share
+episodes with evaluations run with small seeds."""
 
-    argv = ["demos", "--policy", policy, "--episodes", str(episodes), "--seed", str(seed)]
-    argv += ["--out", str(out)]
-    if quiet:
-        argv.append("--quiet")
-    code = main(argv)
-    if code != 0:
-        raise CellsimError(f"recording demonstrations failed (cellsim demos exit {code})")
+
+def _record_demos(cfg: Any, out: Any, quiet: bool) -> None:
+    """Record demonstrations with the scripted expert (:func:`agents.demos.record_demos`)."""
+    import sys
+
+    from agents.demos import record_demos, save_demos
+
+    ds = record_demos(
+        cfg.demo_policy,
+        cfg.demo_episodes,
+        DEMO_SEED_OFFSET + cfg.seed,
+        {"randomize": cfg.randomize, "max_episode_steps": cfg.max_episode_steps},
+        progress=not quiet and sys.stderr.isatty(),
+    )
+    save_demos(ds, out)

@@ -1,0 +1,101 @@
+"""The two-step training loop on tiny budgets: learnability, variants, checkpoints, refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.dqn.checkpoint import load_checkpoint, load_policy
+from agents.dqn.config import preset
+from agents.dqn.logging import read_csv
+from agents.dqn.train import train
+from agents.evaluate import evaluate
+from cellsim.errors import CellsimError
+
+TINY = {
+    "hidden_sizes": (64, 64),
+    "pretrain_updates": 60,
+    "train_env_steps": 400,
+    "time_limit_min": 0.0,
+    "learning_starts": 100,
+    "train_frequency": 4,
+    "checkpoint_interval": 40,
+    "log_interval": 10,
+    "random_level_episodes": 2,
+    "buffer_size": 2000,
+}
+
+
+def tiny(**kw):
+    return preset("fast", "state").replace(**{**TINY, **kw})
+
+
+@pytest.mark.slow
+def test_learns_to_rotate_far_better_than_random(tmp_path, expert_demos):
+    cfg = preset("fast", "state").replace(
+        hidden_sizes=(128, 128),
+        pretrain_updates=2500,
+        train_env_steps=3000,
+        time_limit_min=0.0,
+        learning_starts=500,
+        train_frequency=4,
+        checkpoint_interval=10**6,
+        random_level_episodes=5,
+    )
+    result = train(cfg, tmp_path / "run", demos=expert_demos)
+    policy = load_policy(result.checkpoint, threads=None)
+    trained = evaluate(policy, episodes=20, seed=99).summary()
+    rand = evaluate("random", episodes=20, seed=99).summary()
+    assert trained["success_rate"] >= rand["success_rate"] + 0.3
+    assert trained["mean_return"] >= rand["mean_return"] + 20.0
+
+
+def test_variants_use_demonstrations_only_where_asked(tmp_path, expert_demos):
+    step1 = train(tiny(prior_step2=False, margin_weight=1.0), tmp_path / "s1", demos=expert_demos)
+    rows = read_csv(tmp_path / "s1" / "losses.csv")
+    pre = [float(r["margin_loss"]) for r in rows if r["phase"] == "pretrain"]
+    inter = [float(r["margin_loss"]) for r in rows if r["phase"] == "interact"]
+    assert pre and inter
+    assert max(pre) > 0  # demonstrations in step 1 ...
+    assert max(inter) == 0  # ... and none in step 2
+    assert step1.summary["counters"]["pretrain_updates"] == 60
+
+    step2 = train(tiny(prior_step1=False, margin_weight=1.0), tmp_path / "s2", demos=expert_demos)
+    rows = read_csv(tmp_path / "s2" / "losses.csv")
+    assert {r["phase"] for r in rows} == {"interact"}
+    assert max(float(r["margin_loss"]) for r in rows) > 0
+    assert step2.summary["counters"]["pretrain_updates"] == 0
+
+    plain = train(tiny(prior_step1=False, prior_step2=False), tmp_path / "dqn")  # no demos needed
+    assert plain.summary["variant"] == "dqn"
+    assert "human" not in json.loads((tmp_path / "dqn" / "levels.json").read_text())
+
+
+def test_run_directory_contents_and_counters(tmp_path, expert_demos):
+    result = train(tiny(), tmp_path / "run", demos=expert_demos)
+    ckpt = load_checkpoint(result.checkpoint)
+    c = ckpt["counters"]
+    assert c["phase"] == "done" and c["env_steps"] == 400 and c["pretrain_updates"] == 60
+    # updates: step 1, then one every 4 env steps after the 100 observation frames
+    assert c["updates"] == 60 + (400 - 100) // 4
+    episodes = read_csv(tmp_path / "run" / "episodes.csv")
+    assert [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))
+    assert sum(int(r["steps"]) for r in episodes) <= 400
+    assert ckpt["env_spec"]["obs_mode"] == "state" and ckpt["env_spec"]["stack"] == 1
+    levels = json.loads((tmp_path / "run" / "levels.json").read_text())
+    assert levels["human"]["success"] == 1.0  # the expert's demonstrations
+    assert np.isfinite(levels["random"]["return"])
+
+
+def test_refusals(tmp_path, expert_demos):
+    with pytest.raises(CellsimError, match="needs demonstrations"):
+        train(tiny(), tmp_path / "a")
+    train(tiny(train_env_steps=150), tmp_path / "b", demos=expert_demos)
+    with pytest.raises(CellsimError, match="already holds a run"):
+        train(tiny(), tmp_path / "b", demos=expert_demos)
+    with pytest.raises(CellsimError, match="no checkpoint"):
+        train(tiny(), tmp_path / "c", demos=expert_demos, resume=True)
+    with pytest.raises(CellsimError, match=r"does not exist|not found"):
+        train(tiny(), tmp_path / "d", demos=tmp_path / "missing.npz")

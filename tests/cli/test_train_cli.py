@@ -1,0 +1,142 @@
+"""`cellsim train` / `cellsim plot` end to end: smoke run, kill and --resume, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from agents.dqn.checkpoint import load_checkpoint
+from agents.dqn.logging import read_csv
+from agents.policies import make_policy
+from cellsim.cli import main
+
+TINY = [
+    "--set", "hidden_sizes=32,32",
+    "--set", "learning_starts=50",
+    "--set", "log_interval=10",
+    "--set", "random_level_episodes=2",
+    "--set", "time_limit_min=0",
+    "--set", "buffer_size=5000",
+]  # fmt: skip
+
+
+def cellsim(*args, timeout=240):
+    env = dict(os.environ, PYTHONWARNINGS="error::DeprecationWarning")
+    return subprocess.run(
+        [sys.executable, "-m", "cellsim.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    from agents.demos import record_demos, save_demos
+
+    path = tmp_path_factory.mktemp("demos") / "d.npz"
+    save_demos(record_demos("expert", 6, seed=77), path)
+    return path
+
+
+@pytest.mark.slow
+def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
+    out = tmp_path / "run"
+    res = cellsim(
+        "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--quiet", "--json",
+        *TINY, "--set", "demo_episodes=3", "--set", "pretrain_updates=30",
+        "--set", "train_env_steps=1000", "--set", "train_frequency=8",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["counters"]["env_steps"] == 1000
+    assert (out / "demos.npz").is_file()  # recorded with the expert because --demos was omitted
+    assert load_checkpoint(out / "model.pt")["counters"]["phase"] == "done"
+    assert read_csv(out / "episodes.csv")
+    policy = make_policy(str(out / "model.pt"))
+    assert (policy.obs_mode, policy.stack) == ("state", 1)
+    fig = tmp_path / "fig.png"
+    assert main(["plot", str(out), str(out), "--out", str(fig), "--window", "2"]) == 0
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_resume_after_kill_continues_from_the_last_checkpoint(tmp_path, demos):
+    out = tmp_path / "run"
+    args = [
+        "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--quiet",
+        "--demos", str(demos), *TINY, "--set", "pretrain_updates=100",
+        "--set", "train_env_steps=1200", "--set", "train_frequency=2",
+        "--set", "checkpoint_interval=100",
+    ]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "cellsim.cli", *args], stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 180
+        while not (out / "replay.npz").exists():  # written by the first step-2 checkpoint
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stderr.close()
+    killed = load_checkpoint(out / "model.pt")["counters"]
+    assert killed["phase"] == "interact" and killed["env_steps"] < 1200
+
+    res = cellsim(*args, "--resume")
+    assert res.returncode == 0, res.stderr
+    final = load_checkpoint(out / "model.pt")["counters"]
+    assert final["phase"] == "done" and final["env_steps"] == 1200
+    assert final["updates"] > killed["updates"]
+    episodes = [int(r["episode"]) for r in read_csv(out / "episodes.csv")]
+    assert episodes == list(range(1, len(episodes) + 1))  # no episode lost or logged twice
+    updates = [int(r["update"]) for r in read_csv(out / "losses.csv")]
+    assert updates == sorted(set(updates))
+    assert final["updates"] - killed["updates"] <= 1200  # continued, not restarted
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--set", "gama=0.9"], "did you mean gamma"),
+        (["--set", "batch_size=0"], "batch_size"),
+        (["--demos", "missing.npz"], "not found"),
+        (["--obs", "state", "--set", "network=paper"], "network"),
+    ],
+)
+def test_bad_input_is_one_line(tmp_path, capsys, extra, message):
+    code = main(["train", "--out", str(tmp_path / "r"), *extra])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert err.startswith("cellsim train: error:") and message in err
+    assert "\n" not in err
+
+
+def test_resume_with_corrupt_checkpoint_is_one_line(tmp_path, capsys):
+    (tmp_path / "model.pt").write_bytes(b"\x00garbage")
+    code = main(["train", "--out", str(tmp_path), "--resume", "--obs", "state"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "not a readable checkpoint" in err and "\n" not in err
+
+
+def test_plot_errors(tmp_path, capsys):
+    assert main(["plot", str(tmp_path / "nope"), "--out", str(tmp_path / "f.png")]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path), "--out", str(tmp_path / "f.png")]) == 2
+    assert "episodes.csv" in capsys.readouterr().err
+
+
+def test_help_params_lists_the_parameters(capsys):
+    assert main(["train", "--help-params"]) == 0
+    out = capsys.readouterr().out
+    assert "demo_fraction" in out and "epsilon_anneal_frames" in out
