@@ -228,6 +228,8 @@ def _heatmap(
     values = np.array(list(g.values()))
     finite = values[np.isfinite(values)]
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if metric.endswith("_rate"):
+        vmin, vmax = 0.0, 1.0  # rates on their full scale, so two figures compare
     cmap = matplotlib_cmap(metric)
     if len(g) == len(xs) * len(ys):  # a full grid: one coloured cell per point
         z = np.full((len(ys), len(xs)), np.nan)
@@ -238,6 +240,20 @@ def _heatmap(
             _edges(xs), _edges(ys), masked, cmap=cmap, vmin=vmin, vmax=vmax, shading="flat"
         )
         ax.set_facecolor("0.75")  # masked cells (∞: self-locking) show the grey background
+        if len(xs) <= 12 and len(ys) <= 12:  # small grids: print the value in each cell
+            mid = 0.5 * (vmin + vmax)
+            for (kx, ky), v in g.items():
+                if math.isfinite(v):
+                    dark = (v > mid) == (cmap == "viridis_r")
+                    ax.text(
+                        kx,
+                        ky,
+                        f"{v:.3g}",
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="white" if dark else "black",
+                    )
     else:  # random / LHS design: scattered points
         pts = np.array(list(g.keys()))
         ok = np.isfinite(values)
