@@ -1,4 +1,8 @@
-"""The README's Python examples run as written."""
+"""The README's Python examples run as written.
+
+Blocks fenced as ```python must be self-contained; blocks that need files made by a command
+(e.g. a recorded dataset) are fenced as ```py and are not run.
+"""
 
 import re
 from pathlib import Path
