@@ -201,6 +201,11 @@ def train(
         if saved != cfg:
             say("resume: using the configuration stored in the checkpoint")
         cfg = saved
+        if ckpt["counters"].get("phase") == "done":
+            say(f"resume: {out} holds a finished run; nothing to do")
+            summary_path = out / "summary.json"
+            summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+            return TrainResult(out_dir=out, checkpoint=ckpt_path, summary=summary)
     elif ckpt_path.exists():
         raise CellsimError(f"{out} already holds a run (model.pt): use --resume or another --out")
     try:

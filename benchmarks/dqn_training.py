@@ -1,0 +1,127 @@
+"""Throughput of DQN training on this CPU: updates/s per network, env steps/s, where time goes.
+
+Part 1 — one update (forward of s, s' through the online and target nets, Huber loss, backward,
+clipping, Adam) on a batch of 64, for the ``paper`` (Fig. 4, 4×80×80 uint8), ``nature`` and
+``mlp`` (state vector) networks, with 1 and 2 torch threads, Double DQN on. The anchor is the
+env alone: random-action steps/s of ``CellRotation-v0`` in the same observation mode; the ratio
+says how many env steps one update costs.
+
+Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
+(``--obs pixels`` or ``state``) and its split of the wall time into acting, env, storing,
+sampling, updating and checkpointing.
+
+Run: ``.venv/bin/python benchmarks/dqn_training.py [--obs pixels|state|both] [--steps 3000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import cellsim
+from agents.dqn.buffers import TensorBatch
+from agents.dqn.config import preset
+from agents.dqn.losses import dqn_loss
+from agents.dqn.networks import make_network
+from agents.dqn.train import train
+
+
+def env_steps_per_s(obs_mode: str, stack: int, steps: int = 3000) -> float:
+    env = cellsim.make_env(stack=stack, obs_mode=obs_mode)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(int(rng.integers(5)))
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def updates_per_s(name: str, shape: tuple[int, ...], threads: int, n: int) -> float:
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    net = make_network(name, shape, 5)
+    target = copy.deepcopy(net)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+    if len(shape) == 3:
+        obs = torch.randint(0, 256, (64, *shape), dtype=torch.uint8)
+    else:
+        obs = torch.randn(64, *shape)
+    batch = TensorBatch(
+        obs=obs,
+        actions=torch.randint(0, 5, (64,)),
+        rewards=torch.zeros(64),
+        returns=torch.randn(64),
+        next_obs=obs.flip(0),
+        discounts=torch.full((64,), 0.97),
+        is_demo=torch.arange(64) >= 38,
+    )
+    for i in range(n + 3):
+        if i == 3:
+            t0 = time.perf_counter()
+        terms = dqn_loss(net, target, batch, double_dqn=True, margin_weight=1.0)
+        opt.zero_grad()
+        terms.total.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+        opt.step()
+    return n / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--obs", choices=("pixels", "state", "both"), default="both")
+    parser.add_argument("--steps", type=int, default=3000, help="env steps of the part-2 run")
+    parser.add_argument("--demos", help="demonstrations .npz (default: record 20 expert episodes)")
+    args = parser.parse_args()
+    modes = ("state", "pixels") if args.obs == "both" else (args.obs,)
+
+    print("## Part 1: one update on a batch of 64 (Double DQN, margin loss)\n")
+    print("| network | input | threads | updates/s | anchor: env steps/s | env steps per update |")
+    print("|---|---|---|---|---|---|")
+    anchors = {m: env_steps_per_s(m, 4 if m == "pixels" else 1) for m in modes}
+    for mode in modes:
+        nets = (("paper", (4, 80, 80)), ("nature", (4, 80, 80)))
+        for name, shape in nets if mode == "pixels" else (("mlp", (12,)),):
+            for threads in (1, 2):
+                ups = updates_per_s(name, shape, threads, 40 if mode == "pixels" else 400)
+                print(f"| {name} | {'×'.join(map(str, shape))} | {threads} | {ups:.1f} | "
+                      f"{anchors[mode]:.0f} | {anchors[mode] / ups:.1f} |")  # fmt: skip
+
+    demos = args.demos
+    with tempfile.TemporaryDirectory() as tmp:
+        if demos is None:
+            from agents.demos import record_demos, save_demos
+
+            demos = str(Path(tmp) / "demos.npz")
+            save_demos(record_demos("expert", 20, seed=4321), demos)
+        print("\n## Part 2: short `fast` runs of the training loop\n")
+        print("| obs | env steps | updates | env steps/s | updates/s | act | env | store | "
+              "sample | update | checkpoint |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for mode in modes:
+            cfg = preset("fast", mode).replace(
+                pretrain_updates=100, train_env_steps=args.steps, time_limit_min=0.0,
+                learning_starts=500, random_level_episodes=0,
+                checkpoint_interval=10**6, save_replay=False,
+            )  # fmt: skip
+            res = train(cfg, Path(tmp) / f"run-{mode}", demos=demos)
+            s = res.summary
+            t = s["time_s"]
+            total = sum(t.values())
+            keys = ("act", "env", "store", "sample", "update", "checkpoint")
+            split = " | ".join(f"{100 * t[k] / total:.0f}%" for k in keys)
+            c = s["counters"]
+            print(f"| {mode} | {c['env_steps']} | {c['updates'] - 100} | "
+                  f"{s['interact_env_steps_per_s']:.0f} | {s['interact_updates_per_s']:.1f} | "
+                  f"{split} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

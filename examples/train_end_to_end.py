@@ -1,0 +1,106 @@
+"""End-to-end main job (``make demo``): demos → two-step DQN → evaluation → figures → GIF.
+
+The whole pipeline of the paper on this machine, with a GIF of the trained agent rotating a cell:
+
+1. record 200 expert demonstration episodes (the paper's 200 episodes of prior knowledge);
+2. train with the ``fast`` preset: step 1 on the demonstrations alone, step 2 interacting with
+   every batch keeping 40% demonstrations (``--minutes`` of wall-clock in all);
+3. evaluate the greedy agent on ``--episodes`` new episodes with randomised mechanics, next to
+   the expert and the random policy;
+4. draw Fig. 5 and Fig. 6 (``cellsim plot``);
+5. record one episode of the agent as a GIF (``cellsim record``).
+
+Run: ``.venv/bin/python examples/train_end_to_end.py [--out runs/end_to_end] [--obs state]``
+(about 13 minutes on a 2-core CPU with the defaults). Everything goes into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+EVAL_SEED = 2024
+"""Seed of the evaluation episodes (the demonstrations use seeds from 10,000 + the run seed)."""
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/end_to_end", help="output directory")
+    parser.add_argument("--obs", choices=("state", "pixels"), default="state")
+    parser.add_argument("--minutes", type=float, default=10.0, help="training wall-clock budget")
+    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes")
+    parser.add_argument("--demo-episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    from agents.demos import record_demos, save_demos
+    from agents.evaluate import evaluate
+    from cellsim.cli import main as cellsim
+
+    out = Path(args.out)
+    run_dir = out / "run"
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    demos = out / "demos.npz"
+    if not demos.is_file():
+        print(f"[1/5] recording {args.demo_episodes} expert demonstration episodes", flush=True)
+        save_demos(record_demos("expert", args.demo_episodes, seed=10_000 + args.seed), demos)
+    else:
+        print(f"[1/5] reusing {demos}")
+
+    print(f"[2/5] two-step training, fast preset, {args.obs} observations, "
+          f"{args.minutes:g} min", flush=True)  # fmt: skip
+    train_args = ["train", "--preset", "fast", "--obs", args.obs, "--demos", str(demos),
+                  "--out", str(run_dir), "--seed", str(args.seed),
+                  "--set", f"time_limit_min={args.minutes}"]  # fmt: skip
+    if (run_dir / "model.pt").is_file():
+        train_args.append("--resume")  # an earlier invocation was interrupted (or finished)
+    code = cellsim(train_args)
+    if code != 0:
+        return code
+    model = run_dir / "model.pt"
+
+    print(f"[3/5] evaluating on {args.episodes} new episodes (seed {EVAL_SEED})", flush=True)
+    rows = {}
+    for name in (str(model), "expert", "random"):
+        rows[name] = evaluate(name, episodes=args.episodes, seed=EVAL_SEED).summary()
+    report = out / "evaluation.json"
+    report.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    print("| policy | success | out of sight | mean return | total force [µN] | "
+          "total indentation [µm] |\n|---|---|---|---|---|---|")  # fmt: skip
+    for name, s in rows.items():
+        label = "trained DQN" if name == str(model) else name
+        force = s["mean_total_force_n"]  # None without a successful episode
+        force_un = "n/a" if force is None else f"{force * 1e6:.2f}"
+        indent = s["mean_total_indentation_um"]
+        indent_um = "n/a" if indent is None else f"{indent:.0f}"
+        print(f"| {label} | {s['success_rate']:.1%} | {s['out_of_sight_rate']:.1%} | "
+              f"{s['mean_return']:.2f} | {force_un} | {indent_um} |")  # fmt: skip
+
+    print("[4/5] drawing Fig. 5 and Fig. 6", flush=True)
+    figure = out / "fig5_fig6.png"
+    label = "DQN with prior knowledge in steps 1 and 2"
+    code = cellsim(["plot", str(run_dir), "--out", str(figure), "--labels", label])
+    if code != 0:
+        return code
+
+    print("[5/5] recording a GIF of the trained agent", flush=True)
+    gif = out / "agent.gif"
+    code = cellsim(["record", "--policy", str(model), "--out", str(gif), "--seed",
+                    str(EVAL_SEED), "--every", "2"])  # fmt: skip
+    if code != 0:
+        return code
+
+    minutes = (time.perf_counter() - t_start) / 60
+    print(f"\ndone in {minutes:.1f} min. Outputs in {out}/:")
+    for path in (demos, model, run_dir / "episodes.csv", report, figure, gif):
+        print(f"  {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
