@@ -19,6 +19,7 @@ a :class:`cellsim.sweep.spec.Cell`. :func:`run_cell` turns one cell into its tab
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -122,6 +123,14 @@ class SweepTask:
     randomize_others: bool = True
     angles_deg: tuple[float, ...] = DEFAULT_ANGLES_DEG
 
+    def base_id(self) -> str:
+        """Short hash of what the sweep holds fixed: the preset's values (and ranges, if drawn).
+
+        Two tables with the same ``base_id`` swept over the same background; resuming a table
+        with another ``base_id`` (another ``--preset`` or ``--nominal-others``) is refused.
+        """
+        return _base_id(self)
+
     def __post_init__(self) -> None:
         if self.metric not in METRICS:
             raise CellsimError(f"--metric {self.metric!r}: choose one of {', '.join(METRICS)}")
@@ -131,13 +140,25 @@ class SweepTask:
             raise CellsimError("--angles-deg: give at least one contact angle")
 
 
+def _base_id(task: SweepTask) -> str:
+    fixed: dict[str, Any] = {"params": task.base.to_dict()}
+    if task.metric == "evaluate":
+        fixed["randomize_others"] = bool(task.randomize_others)
+        if task.randomize_others:
+            fixed["ranges"] = {k: list(v) for k, v in task.base_ranges.ranges.items()}
+    text = json.dumps(fixed, sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
+
+
 def columns(task: SweepTask) -> list[tuple[str, str]]:
     """The sweep table's columns (name, type ``int|float|str``), in order.
 
-    ``cell`` (the cell's index), the swept fields, ``seed`` (the cell's seed), then the metric's
+    ``cell`` (the cell's index), the swept fields, ``seed`` (the cell's seed), ``base_id``
+    (:meth:`SweepTask.base_id`: which fixed parameters the other fields had), then the metric's
     columns (:data:`EVALUATE_COLUMNS` or :data:`THRESHOLD_COLUMNS`).
     """
     head = [("cell", "int"), *((n, "float") for n in task.names), ("seed", "int")]
+    head.append(("base_id", "str"))
     tail = EVALUATE_COLUMNS if task.metric == "evaluate" else THRESHOLD_COLUMNS
     return [*head, *tail]
 
@@ -184,7 +205,12 @@ def run_cell(task: SweepTask, cell: Cell) -> list[dict[str, Any]]:
         One row for ``evaluate``, one row per contact angle for ``threshold``; keys are
         :func:`columns`.
     """
-    head: dict[str, Any] = {"cell": cell.index, **cell.values, "seed": cell.seed}
+    head: dict[str, Any] = {
+        "cell": cell.index,
+        **cell.values,
+        "seed": cell.seed,
+        "base_id": task.base_id(),
+    }
     if task.metric == "threshold":
         return [{**head, **row} for row in _threshold_rows(task, cell)]
     return [{**head, **_evaluate_row(task, cell)}]

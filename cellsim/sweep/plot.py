@@ -51,7 +51,8 @@ LABELS: dict[str, str] = {
 }
 """Axis labels for people, by column name."""
 
-_NOT_METRICS = {"cell", "seed", "episodes", "policy", "success_ci95_lo", "success_ci95_hi"}
+_NOT_METRICS = {"cell", "seed", "base_id", "episodes", "policy"}
+_NOT_METRICS |= {"success_ci95_lo", "success_ci95_hi"}
 
 
 def axes_of(names: Sequence[str]) -> list[str]:

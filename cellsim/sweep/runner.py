@@ -93,8 +93,8 @@ def check_resume(
     Raises
     ------
     CellsimError
-        If the table holds rows of another sweep (other values, seed, policy, episodes or
-        contact angles for the same cell index), so resuming would mix two sweeps.
+        If the table holds rows of another sweep (other values, seed, fixed parameters, policy,
+        episodes or contact angles for the same cell index), so resuming would mix two sweeps.
     """
     by_index = {c.index: c for c in cells}
     done: set[int] = set()
@@ -104,7 +104,7 @@ def check_resume(
         cell = by_index.get(index)
         if cell is None:
             raise CellsimError(f"{str(path)!r} has cell {index}, which this sweep lacks; {hint}")
-        want: dict[str, Any] = {**cell.values, "seed": cell.seed}
+        want: dict[str, Any] = {**cell.values, "seed": cell.seed, "base_id": task.base_id()}
         if task.metric == "evaluate":
             want.update(policy=task.policy, episodes=int(task.episodes))
         for row in rows:

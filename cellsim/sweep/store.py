@@ -36,6 +36,10 @@ FORMATS: dict[str, str] = {".csv": "csv", ".parquet": "parquet"}
 
 Row = dict[str, Any]
 
+_KNOWN_KINDS = {"cell": "int", "seed": "int", "episodes": "int", "policy": "str", "base_id": "str"}
+"""Columns of every sweep table whose type is not guessed from the text (a hash may look
+like a number)."""
+
 
 def _format_of(path: Path) -> str:
     fmt = FORMATS.get(path.suffix.lower())
@@ -121,7 +125,7 @@ def read_table(path: str | os.PathLike[str]) -> tuple[list[str], list[Row]]:
     kinds = {}
     for j, name in enumerate(header):
         col = [r[j] for r in records if len(r) == len(header)]
-        kinds[name] = _guess_kind(col)
+        kinds[name] = _KNOWN_KINDS.get(name) or _guess_kind(col)
     rows = []
     for i, rec in enumerate(records, start=2):
         if len(rec) != len(header):

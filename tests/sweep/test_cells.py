@@ -80,8 +80,8 @@ def test_stiffer_cells_need_less_indentation_and_harder_aspiration_more():
 def test_columns_start_with_cell_params_seed():
     axes = parse_params(["mu_holding=0.04,0.05"])
     names = [n for n, _ in columns(_threshold_task(axes))]
-    assert names[:3] == ["cell", "mu_holding", "seed"]
-    assert names[3:] == ["contact_angle_deg", "threshold_depth_um", "min_rotation_force_n"]
+    assert names[:4] == ["cell", "mu_holding", "seed", "base_id"]
+    assert names[4:] == ["contact_angle_deg", "threshold_depth_um", "min_rotation_force_n"]
 
 
 def test_parse_angles():

@@ -58,6 +58,7 @@ def test_expert_sweep_from_the_command_line(capsys, tmp_path):
     assert summary["cells"] == 2 and summary["episodes_per_s"] > 0
     names, rows = read_table(out)
     assert names[3:] == [
+        "base_id",
         "policy",
         "episodes",
         "success_rate",
@@ -108,7 +109,7 @@ def test_threshold_sweep_json_summary_and_resume(capsys, tmp_path):
     again = json.loads(capsys.readouterr().out)
     assert again["cells_run"] == 0 and again["cells_resumed"] == 6
     names, rows = read_table(out)
-    assert names[:4] == ["cell", "mu_holding", "holding_pressure_pa", "seed"]
+    assert names[:5] == ["cell", "mu_holding", "holding_pressure_pa", "seed", "base_id"]
     assert len(rows) == 42
 
 

@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 
 from cellsim.errors import CellsimError
@@ -101,6 +103,17 @@ def test_resuming_into_a_table_of_another_sweep_is_refused(tmp_path):
     small_task, small_cells = _sweep(("youngs_modulus_pa=8000", "mu_holding=0.04"))
     with pytest.raises(CellsimError, match="has cell 1, which this sweep lacks"):
         run_sweep(small_task, small_cells, out)
+
+
+def test_resuming_with_other_fixed_parameters_is_refused(tmp_path):
+    task, cells = _sweep()
+    out = tmp_path / "t.csv"
+    run_sweep(task, cells, out)
+    other = dataclasses.replace(task, base=task.base.replace(holding_inner_radius_um=10.0))
+    assert other.base_id() != task.base_id()
+    with pytest.raises(CellsimError, match="cell 0 has base_id="):
+        run_sweep(other, cells, out)
+    assert dataclasses.replace(task).base_id() == task.base_id()
 
 
 def test_unwritable_output_is_a_one_line_error(tmp_path):
