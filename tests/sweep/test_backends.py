@@ -73,3 +73,18 @@ def test_ray_gives_the_local_tables(tmp_path, ray_session):
         local = (tmp_path / f"{name}_local.csv").read_bytes()
         assert (tmp_path / f"{name}_ray.csv").read_bytes() == local, name
     assert ray_session.is_initialized()  # a session it did not start is left running
+
+
+def test_unreachable_ray_address_fails_fast_with_one_line():
+    import socket
+
+    from cellsim.sweep.backends import _check_reachable
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed again below: nobody listens there
+    with pytest.raises(CellsimError, match=f"--address 127.0.0.1:{port}: cannot reach"):
+        _check_reachable(f"127.0.0.1:{port}")
+    with pytest.raises(CellsimError, match="cannot reach"):
+        _check_reachable(f"ray://127.0.0.1:{port}")
+    _check_reachable("auto")  # resolved by Ray itself, not checked here
