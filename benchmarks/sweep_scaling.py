@@ -87,7 +87,8 @@ def main() -> None:
     print(
         f"Sweep throughput, {args.policy}, 4×4 grid × {args.episodes} episodes"
         f" = {episodes} episodes; {os.cpu_count()} CPUs, load average"
-        f" {os.getloadavg()[0]:.2f} at the end; Python {platform.python_version()}\n"
+        f" {os.getloadavg()[0]:.2f} at the end{_cpu_pressure()}; Python"
+        f" {platform.python_version()}\n"
     )
     print("| backend | wall [s] | episodes/s | vs local 1 worker | vs local 2 workers |")
     print("|---|---|---|---|---|")
@@ -99,6 +100,16 @@ def main() -> None:
     print(f"\nAll tables identical: {identical}")
     if not identical:
         raise SystemExit("tables differ between backends")
+
+
+def _cpu_pressure() -> str:
+    """Linux CPU pressure (share of time runnable tasks waited for a CPU), if available."""
+    try:
+        line = Path("/proc/pressure/cpu").read_text(encoding="utf-8").splitlines()[0]
+    except OSError:
+        return ""
+    avg60 = dict(kv.split("=") for kv in line.split()[1:])["avg60"]
+    return f", CPU pressure {avg60}% (avg60)"
 
 
 if __name__ == "__main__":

@@ -105,8 +105,8 @@ class LocalBackend:
         if ctx.get_start_method() == "forkserver":
             # Workers fork from a server that has already imported the sweep (and the agents).
             preload = ["cellsim.sweep.cells"]
-            if task.metric == "evaluate":
-                preload.append("agents.evaluate")
+            if task.metric == "evaluate":  # the env (gymnasium, OpenCV) and the policies
+                preload += ["cellsim.env", "agents.evaluate", "agents.expert"]
             ctx.set_forkserver_preload(preload)
         pool = ProcessPoolExecutor(
             max_workers=min(self.workers, len(cells)),
