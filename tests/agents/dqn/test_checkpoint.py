@@ -7,6 +7,7 @@ import torch
 from agents.dqn.checkpoint import load_checkpoint, load_policy, save_checkpoint
 from agents.dqn.config import preset
 from agents.dqn.networks import make_network
+from agents.policies import Policy
 from cellsim.errors import CellsimError
 
 
@@ -41,6 +42,7 @@ def test_round_trip_gives_the_same_greedy_policy(tmp_path, obs_mode):
         expected = net(torch.as_tensor(obs)).argmax(1).numpy()
     for source in (path, path.read_bytes()):
         policy = load_policy(source, threads=None)
+        assert isinstance(policy, Policy)  # the agents.policies protocol
         assert policy.obs_mode == obs_mode and policy.stack == (1 if obs_mode == "state" else 4)
         got = np.array([policy.act(o, None) for o in obs])
         np.testing.assert_array_equal(got, expected)
