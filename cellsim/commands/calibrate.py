@@ -1,0 +1,446 @@
+"""``cellsim calibrate``: synthetic micrographs, detection (Fig. 3), U-Net, identification."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+DESCRIPTION = """\
+Bridge between the microscope and the simulator (Section II-B, Fig. 3 of the paper):
+  synth             synthetic bright-field micrographs with ground-truth JSON
+  detect            cytoplasm, pipettes, zona and polar body in an image, a folder or a video;
+                    overlay PNG, abstract 80x80 frame and a scene file for CellRotation-v0
+  train-polar-body  train the polar-body U-Net on synthetic images
+  simulate-log      write a manipulation log from the simulator (for trying `fit`)
+  fit               identify the rotation threshold (stiffness over holding friction) from a
+                    manipulation log"""
+
+EPILOG = """\
+examples:
+  cellsim calibrate synth --n 20 --seed 0 --out synth/
+  cellsim calibrate detect synth/synth_0000.png --um-per-px 0.6 --json --out det/
+  cellsim calibrate simulate-log --seed 0 --out log.json
+  cellsim calibrate fit log.json --json"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``calibrate`` sub-command and its sub-commands."""
+    p = subparsers.add_parser(
+        "calibrate", help="micrograph detection, synthetic images, parameter identification",
+        description=DESCRIPTION, epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    sub = p.add_subparsers(dest="calibrate_command", metavar="SUBCOMMAND")
+    p.set_defaults(func=lambda args: _help(p))
+
+    s = sub.add_parser(
+        "synth", help="write synthetic micrographs and their ground truth",
+        description="Write N synthetic bright-field micrographs (PNG) of a held oocyte, each with "
+        "its ground truth (JSON, the detection format of DESIGN.md: pixels, world angles).",
+    )  # fmt: skip
+    s.add_argument("--n", type=int, default=10, help="number of images (default: 10)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument(
+        "--hard-case-prob", type=float, default=0.15, metavar="P",
+        help="probability of each hard case: polar body near the holding pipette, pipette "
+        "touching the cell, low contrast (default: 0.15)",
+    )  # fmt: skip
+    s.add_argument("--width", type=int, default=640, help="image width [px] (default: 640)")
+    s.add_argument("--height", type=int, default=480, help="image height [px] (default: 480)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=run_synth)
+
+    d = sub.add_parser(
+        "detect", help="detect the cell and the pipettes in an image, folder or video",
+        description="Detect the cytoplasm, holding pipette, injection pipette tip, zona pellucida "
+        "and polar body (Fig. 3, steps 1-6). IMAGE may be an image, a folder of images or a "
+        "video (per-frame CSV of the polar-body angle). Exits 1 when a structure is not found, "
+        "after reporting what was found.",
+    )  # fmt: skip
+    d.add_argument("image", metavar="IMAGE", help="image file, folder of images, or video")
+    d.add_argument(
+        "--um-per-px", type=float, required=True, metavar="X",
+        help="image scale [µm per pixel], e.g. 0.6",
+    )  # fmt: skip
+    d.add_argument("--json", action="store_true", help="print the detections as JSON")
+    d.add_argument(
+        "--out", default=None, metavar="DIR",
+        help="write <name>_detection.json, _overlay.png, _abstract.png and _scene.json here "
+        "(videos: <name>_angles.csv)",
+    )  # fmt: skip
+    d.add_argument(
+        "--polar-body", choices=("auto", "unet", "classical"), default="auto",
+        help="polar-body method (default: auto = U-Net if its weights are installed)",
+    )  # fmt: skip
+    d.add_argument("--weights", default=None, help="U-Net weights (default: the shipped ones)")
+    d.add_argument(
+        "--every", type=int, default=1, metavar="K", help="videos: every K-th frame (default: 1)"
+    )
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.set_defaults(func=run_detect)
+
+    t = sub.add_parser(
+        "train-polar-body", help="train the polar-body U-Net on synthetic images",
+        description="Train the polar-body U-Net on ROIs of synthetic micrographs. The shipped "
+        "weights come from the defaults: cellsim calibrate train-polar-body --n 700 "
+        "--epochs 10 --seed 0 (about 8 minutes on 2 CPU cores).",
+    )  # fmt: skip
+    t.add_argument("--n", type=int, default=700, help="synthetic images (default: 700)")
+    t.add_argument("--epochs", type=int, default=10, help="training epochs (default: 10)")
+    t.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    t.add_argument(
+        "--out", default=None, metavar="FILE.pt",
+        help="weights file (default: the package's calibration/weights/polar_body_unet.pt)",
+    )  # fmt: skip
+    t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=run_train)
+
+    g = sub.add_parser(
+        "simulate-log", help="write a manipulation log from the simulator",
+        description="Run a scripted approach/poke/slide sequence in the simulator with the "
+        "porcine preset's parameters drawn at random (or fixed by --param) and write the log "
+        "(JSON) with the true parameters, for `cellsim calibrate fit`.",
+    )  # fmt: skip
+    g.add_argument("--out", required=True, metavar="LOG.json", help="log file to write")
+    g.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    g.add_argument("--pokes", type=int, default=6, help="number of pokes (default: 6)")
+    g.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE",
+        help="fix a parameter (repeatable), e.g. --param youngs_modulus_pa=9000",
+    )  # fmt: skip
+    g.add_argument(
+        "--angle-noise-deg", type=float, default=0.0,
+        help="noise on the recorded polar angle [deg] (default: 0)",
+    )  # fmt: skip
+    g.add_argument(
+        "--no-geometry", action="store_true",
+        help="leave out the simulator's indentation and contact angle (as a tracked video)",
+    )  # fmt: skip
+    g.set_defaults(func=run_simulate_log)
+
+    f = sub.add_parser(
+        "fit", help="identify the rotation threshold from a manipulation log",
+        description="Estimate, from the rotate/no-rotate events of a manipulation log, the "
+        "rotation threshold C = mu_H*F_H / (K*sqrt(1+mu_I^2)*sqrt(1+mu_H^2)), K = "
+        "(2/pi)*tan(lambda)*E/(1-nu^2): the events fix the stiffness E*tan(lambda)/(1-nu^2) only "
+        "relative to the holding friction mu_H*F_H, not each alone. The threshold is converted "
+        "to one free parameter (default: Young's modulus), every other parameter fixed from the "
+        "porcine priors or --fix.",
+    )  # fmt: skip
+    f.add_argument("log", metavar="LOG", help="manipulation log (.json, or .csv with --scene)")
+    f.add_argument("--scene", default=None, help="scene file with the cell geometry (CSV logs)")
+    f.add_argument(
+        "--free", default="youngs_modulus_pa",
+        choices=("youngs_modulus_pa", "holding_pressure_pa", "mu_holding", "half_apex_deg",
+                 "holding_inner_radius_um"),
+        help="parameter to solve for (default: youngs_modulus_pa)",
+    )  # fmt: skip
+    f.add_argument(
+        "--fix", action="append", default=[], metavar="NAME=VALUE",
+        help="a measured parameter value (repeatable), e.g. --fix holding_pressure_pa=4200",
+    )  # fmt: skip
+    f.add_argument(
+        "--angle-tol-deg", type=float, default=0.05,
+        help="smallest observed turn that counts as a rotation [deg] (default: 0.05; raise it "
+        "to about 3x the tracking noise for video)",
+    )  # fmt: skip
+    f.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: 0)")
+    f.add_argument("--json", action="store_true", help="print the result as JSON")
+    f.set_defaults(func=run_fit)
+
+
+def _help(parser: argparse.ArgumentParser) -> int:
+    parser.print_help()
+    return 0
+
+
+def _progress(args: argparse.Namespace) -> bool:
+    return not getattr(args, "quiet", False) and sys.stderr.isatty()
+
+
+def _pairs(items: list[str], flag: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{flag} {item!r}: expected NAME=VALUE")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"{flag} {item!r}: {value!r} is not a number") from None
+    return out
+
+
+def _write_png(path: Path, arr: Any) -> None:
+    """Encode a PNG in memory and write it atomically."""
+    import cv2
+
+    from cellsim.fileio import atomic_write_bytes
+
+    ok, buf = cv2.imencode(".png", arr)
+    if not ok:
+        raise OSError(f"cannot encode {path}")
+    atomic_write_bytes(path, buf.tobytes())
+
+
+# ------------------------------------------------------------------------------------------- synth
+def run_synth(args: argparse.Namespace) -> int:
+    """Write synthetic micrographs and their truth JSON."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from calibration.synth import random_style, synthesize
+    from cellsim.fileio import atomic_write_text
+
+    if args.n < 1:
+        raise ValueError(f"--n {args.n}: need at least 1 image")
+    if not 0.0 <= args.hard_case_prob <= 1.0:
+        raise ValueError(f"--hard-case-prob {args.hard_case_prob}: expected a value in [0, 1]")
+    if args.width < 400 or args.height < 300:
+        raise ValueError("--width/--height: the scene needs at least 400x300 px")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+    for i in tqdm(range(args.n), desc="synth", disable=not _progress(args)):
+        si = synthesize(rng, random_style(rng, args.hard_case_prob), (args.height, args.width))
+        name = f"synth_{i:04d}"
+        _write_png(out / f"{name}.png", si.image)
+        truth = dict(si.truth, image=f"{name}.png")
+        atomic_write_text(out / f"{name}.json", json.dumps(truth, indent=1) + "\n")
+    print(f"wrote {args.n} images and truth files to {out}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------ detect
+def run_detect(args: argparse.Namespace) -> int:
+    """Detect in an image, a folder or a video."""
+    from calibration.pipeline import IMAGE_SUFFIXES, VIDEO_SUFFIXES
+
+    if not args.um_per_px > 0 or args.um_per_px != args.um_per_px:
+        raise ValueError(f"--um-per-px {args.um_per_px}: expected a positive scale in µm per px")
+    if args.every < 1:
+        raise ValueError(f"--every {args.every}: expected a positive stride")
+    src = Path(args.image)
+    if not src.exists():
+        raise FileNotFoundError(f"{str(src)!r} not found")
+    if src.is_dir():
+        files = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise ValueError(f"folder {str(src)!r} has no images ({', '.join(IMAGE_SUFFIXES)})")
+        return _detect_folder(files, args)
+    if src.suffix.lower() in VIDEO_SUFFIXES:
+        return _detect_video(src, args)
+    det, img = _detect_file(src, args)
+    found = _write_outputs(src, img, det, args)
+    if args.json:
+        print(json.dumps(det.to_dict() | {"outputs": found}, indent=2))
+    else:
+        print(_summary(src.name, det))
+    if not det.ok:
+        print(f"cellsim calibrate: error: {det.failures[0]}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _detect_file(src: Path, args: argparse.Namespace) -> tuple[Any, Any]:
+    from calibration.pipeline import detect, load_image
+
+    img = load_image(src)
+    try:
+        det = detect(img, args.um_per_px, polar_body=args.polar_body, weights=args.weights)
+    except ValueError as exc:
+        raise ValueError(f"{src.name}: {exc}") from None
+    return det, img
+
+
+def _summary(name: str, det: Any) -> str:
+    s = det.um_per_px
+    parts = [f"{name}:"]
+    if det.cytoplasm is not None:
+        c = det.cytoplasm
+        parts.append(f"cytoplasm r={c.radius_px * s:.1f} µm")
+    if det.zona is not None:
+        a, b = det.zona.axes_px
+        parts.append(f"zona {2 * a * s:.1f}x{2 * b * s:.1f} µm")
+    if det.holding_pipette is not None:
+        parts.append(f"holding pipette {det.holding_pipette.outer_diameter_px * s:.0f} µm")
+    if det.injection_pipette is not None:
+        tx, ty = det.injection_pipette.tip_px
+        parts.append(f"tip ({tx:.1f}, {ty:.1f}) px")
+    if det.polar_body is not None:
+        parts.append(f"polar body at {det.polar_body.angle_deg:.1f}°")
+    parts.append(f"[{1000 * det.elapsed_s:.0f} ms]")
+    return " ".join(parts)
+
+
+def _write_outputs(src: Path, img: Any, det: Any, args: argparse.Namespace) -> dict[str, str]:
+    if args.out is None:
+        return {}
+    from calibration.abstract import abstract_frame
+    from calibration.detect import DetectionError
+    from calibration.pipeline import draw_overlay, scene_from_detection
+    from cellsim.fileio import atomic_write_text
+    from cellsim.scene import save_scene
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = src.stem
+    written: dict[str, str] = {}
+
+    def png(name: str, arr: Any) -> None:
+        _write_png(out / name, arr)
+        written[name.rsplit("_", 1)[-1].removesuffix(".png")] = str(out / name)
+
+    atomic_write_text(out / f"{stem}_detection.json", json.dumps(det.to_dict(), indent=2) + "\n")
+    written["detection"] = str(out / f"{stem}_detection.json")
+    png(f"{stem}_overlay.png", draw_overlay(img, det))
+    try:
+        scene = scene_from_detection(det, {"image": src.name})
+    except (DetectionError, ValueError) as exc:
+        written["scene_error"] = str(exc)
+        return written
+    save_scene(scene, out / f"{stem}_scene.json")
+    written["scene"] = str(out / f"{stem}_scene.json")
+    try:
+        png(f"{stem}_abstract.png", abstract_frame(scene))
+    except ValueError as exc:  # e.g. the detected tip overlaps the holding pipette
+        written["abstract_error"] = str(exc)
+    return written
+
+
+def _detect_folder(files: list[Path], args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from cellsim.errors import CellsimError
+
+    results: dict[str, Any] = {}
+    n_bad = 0
+    for f in tqdm(files, desc="detect", disable=not _progress(args)):
+        try:
+            det, img = _detect_file(f, args)
+        except (CellsimError, ValueError) as exc:
+            n_bad += 1
+            results[f.name] = {"error": str(exc)}
+            if not args.json:
+                print(f"{f.name}: error: {exc}")
+            continue
+        found = _write_outputs(f, img, det, args)
+        results[f.name] = det.to_dict() | {"outputs": found}
+        if not det.ok:
+            n_bad += 1
+        if not args.json:
+            print(_summary(f.name, det) + ("" if det.ok else f" — {det.failures[0]}"))
+    if args.json:
+        print(json.dumps(results, indent=2))
+    if n_bad:
+        print(
+            f"cellsim calibrate: error: {n_bad} of {len(files)} images had a structure not found",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def _detect_video(src: Path, args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from calibration.pipeline import detect_video, video_csv
+    from cellsim.fileio import atomic_write_text
+
+    rows = []
+    for i, det in tqdm(
+        detect_video(src, args.um_per_px, polar_body=args.polar_body, every=args.every),
+        desc="frames",
+        disable=not _progress(args),
+    ):
+        rows.append((i, det))
+    text = video_csv(rows)
+    if args.out is not None:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / f"{src.stem}_angles.csv", text)
+    if args.json:
+        print(json.dumps([{"frame": i} | d.to_dict() for i, d in rows], indent=2))
+    elif args.out is None:
+        sys.stdout.write(text)
+    n_miss = sum(d.polar_body is None for _, d in rows)
+    print(f"{src.name}: {len(rows)} frames, polar body found in {len(rows) - n_miss}")
+    if n_miss:
+        print(
+            f"cellsim calibrate: error: polar body not found in {n_miss} of {len(rows)} frames",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+# ------------------------------------------------------------------------------------------- train
+def run_train(args: argparse.Namespace) -> int:
+    """Train the polar-body U-Net."""
+    from calibration.polar_body import default_weights_path, train_polar_body_unet
+
+    out = Path(args.out) if args.out else default_weights_path()
+    report = train_polar_body_unet(
+        out, n_images=args.n, epochs=args.epochs, seed=args.seed, threads=args.threads,
+        progress=_progress(args),
+    )  # fmt: skip
+    print(f"wrote {out} (validation Dice {report['val_dice']:.3f})")
+    return 0
+
+
+# -------------------------------------------------------------------------------------------- logs
+def run_simulate_log(args: argparse.Namespace) -> int:
+    """Write a simulated manipulation log."""
+    import numpy as np
+
+    from calibration.fit import ManipulationLog, save_log, simulate_log
+    from cellsim.params import load_preset
+
+    if args.pokes < 1:
+        raise ValueError(f"--pokes {args.pokes}: need at least 1")
+    rng = np.random.default_rng(args.seed)
+    params = load_preset("porcine").ranges.sample(rng).replace(**_pairs(args.param, "--param"))
+    log = simulate_log(params, rng, n_pokes=args.pokes, angle_noise_deg=args.angle_noise_deg)
+    if args.no_geometry:
+        log = ManipulationLog(log.scene, log.tip_um, log.polar_angle_deg, None, None, log.truth)
+    save_log(log, args.out)
+    print(f"wrote {len(log.tip_um)} steps to {args.out}")
+    return 0
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    """Fit the rotation threshold of a log."""
+    from calibration.fit import fit_log, identifiable_combination, load_log
+    from cellsim.params import SimParams
+    from cellsim.scene import load_scene
+
+    scene = load_scene(args.scene) if args.scene else None
+    log = load_log(args.log, scene)
+    res = fit_log(
+        log, fixed=_pairs(args.fix, "--fix"), free=args.free,
+        angle_tol_deg=args.angle_tol_deg, seed=args.seed,
+    )  # fmt: skip
+    out = res.to_dict()
+    if log.truth:
+        truth = SimParams().replace(**{k: v for k, v in log.truth.items()})
+        out["truth_threshold_um2"] = identifiable_combination(truth)
+        out[f"truth_{args.free}"] = float(log.truth.get(args.free, float("nan")))
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    lo, hi = res.threshold_ci95_um2
+    print(
+        f"rotation threshold C = {res.threshold_um2:.3f} µm² (95% {lo:.3f}-{hi:.3f}),"
+        f" threshold depth {res.threshold_depth_um:.2f} µm at the best contact angle;"
+        f" {res.n_rotate} of {res.n_events} contact events rotated"
+    )
+    vlo, vhi = res.ci95
+    print(f"{res.free_parameter} = {res.value:.6g} (95% {vlo:.6g}-{vhi:.6g}), others fixed")
+    if "truth_threshold_um2" in out:
+        print(f"(log truth: C = {out['truth_threshold_um2']:.3f} µm²)")
+    return 0
