@@ -265,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_sweep(task, cells, args.out, backend=backend, progress=progress)
     except KeyboardInterrupt:
         print(
-            f"cellsim sweep: interrupted; finished cells are in {args.out},"
+            f"cellsim sweep: the finished cells are saved in {args.out};"
             " rerun the same command to resume",
             file=sys.stderr,
         )
