@@ -24,7 +24,7 @@ from cellsim.errors import CellsimError, require
 from cellsim.fileio import atomic_path
 from cellsim.sweep.store import read_table
 
-__all__ = ["LABELS", "axes_of", "metrics_of", "plot_sweep"]
+__all__ = ["LABELS", "axes_of", "metrics_of", "plot_sweep", "plot_values"]
 
 LABELS: dict[str, str] = {
     "youngs_modulus_pa": "Young's modulus E [Pa]",
@@ -143,26 +143,18 @@ def plot_sweep(
     out_path = (
         Path(out) if out is not None else Path(path).with_name(f"{Path(path).stem}_{metric}.png")
     )
-    notes = []
-    if "contact_angle_deg" in axes and "contact_angle_deg" not in (x, y):
-        # Over contact angles the question is the easiest one: keep each cell's smallest value.
-        best: dict[int, dict[str, Any]] = {}
-        for r in rows:
-            c = int(r["cell"])
-            if c not in best or float(r[metric]) < float(best[c][metric]):
-                best[c] = r
-        rows = list(best.values())
-        notes.append("at the easiest contact angle")
-    averaged = [
-        a for a in axes if a not in (x, y, "contact_angle_deg") and len({r[a] for r in rows}) > 1
-    ]
-    if averaged:
-        notes.append(f"mean over {', '.join(averaged)}")
+    values, notes = plot_values(names, rows, metric, x, y)
+    averaged = any(n.startswith("mean over") for n in notes)
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=120)
     if y is None:
-        _line(ax, rows, metric, x, ci=(metric == "success_rate" and not averaged))
+        ci = None
+        if metric == "success_rate" and not averaged:
+            lo = plot_values(names, rows, "success_ci95_lo", x, None)[0]
+            hi = plot_values(names, rows, "success_ci95_hi", x, None)[0]
+            ci = (list(lo.values()), list(hi.values()))
+        _line(ax, values, metric, x, ci)
     else:
-        _heatmap(fig, ax, rows, metric, x, y)
+        _heatmap(fig, ax, values, metric, x, y)
     title = f"{_label(metric)}"
     policy = {str(r.get("policy")) for r in rows if "policy" in r}
     if len(policy) == 1:
@@ -182,6 +174,59 @@ def plot_sweep(
     return out_path
 
 
+def plot_values(
+    names: Sequence[str],
+    rows: Sequence[dict[str, Any]],
+    metric: str,
+    x: str,
+    y: str | None = None,
+) -> tuple[dict[tuple[float, ...], float], list[str]]:
+    """The numbers a plot draws: ``metric`` per ``(x,)`` or ``(x, y)`` value, and how reduced.
+
+    Over the contact angle of a threshold table (when it is not plotted) each cell keeps its
+    smallest value, the easiest contact; then rows that share the plotted values are averaged
+    over the other swept fields (an infinite value stays infinite: a locked cell cannot be
+    averaged away).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The table's columns.
+    rows : sequence of dict
+        Its rows.
+    metric : str
+        Column to reduce.
+    x : str
+        First plotted axis.
+    y : str, optional
+        Second plotted axis.
+
+    Returns
+    -------
+    values : dict of tuple to float
+        Sorted by key.
+    notes : list of str
+        What was reduced, for the title.
+    """
+    axes = axes_of(names)
+    notes = []
+    if "contact_angle_deg" in axes and "contact_angle_deg" not in (x, y):
+        best: dict[int, dict[str, Any]] = {}
+        for r in rows:
+            c = int(r["cell"])
+            if c not in best or float(r[metric]) < float(best[c][metric]):
+                best[c] = r
+        rows = list(best.values())
+        notes.append("at the easiest contact angle")
+    keys = [x] if y is None else [x, y]
+    averaged = [
+        a for a in axes if a not in (*keys, "contact_angle_deg") and len({r[a] for r in rows}) > 1
+    ]
+    if averaged:
+        notes.append(f"mean over {', '.join(averaged)}")
+    return _groups(rows, keys, metric), notes
+
+
 def _groups(rows: Sequence[dict[str, Any]], keys: Sequence[str], metric: str) -> dict:
     acc: dict[tuple, list[float]] = {}
     for r in rows:
@@ -198,18 +243,19 @@ def _mean(values: Sequence[float]) -> float:
     return float(np.mean(finite))
 
 
-def _line(ax: Any, rows: Sequence[dict[str, Any]], metric: str, x: str, ci: bool) -> None:
-    g = _groups(rows, [x], metric)
+def _line(
+    ax: Any,
+    g: dict[tuple[float, ...], float],
+    metric: str,
+    x: str,
+    ci: tuple[list[float], list[float]] | None,
+) -> None:
     xs = np.array([k[0] for k in g])
     ys = np.array(list(g.values()))
     finite = np.isfinite(ys)
     ax.plot(xs[finite], ys[finite], "o-", color="C0", label=_label(metric))
-    if ci:
-        lo = _groups(rows, [x], "success_ci95_lo")
-        hi = _groups(rows, [x], "success_ci95_hi")
-        ax.fill_between(
-            xs, list(lo.values()), list(hi.values()), color="C0", alpha=0.2, label="Wilson 95% CI"
-        )
+    if ci is not None:
+        ax.fill_between(xs, ci[0], ci[1], color="C0", alpha=0.2, label="Wilson 95% CI")
         ax.set_ylim(-0.02, 1.02)
     if (~finite).any():
         ymax = np.nanmax(ys[finite]) if finite.any() else 1.0
@@ -221,9 +267,8 @@ def _line(ax: Any, rows: Sequence[dict[str, Any]], metric: str, x: str, ci: bool
 
 
 def _heatmap(
-    fig: Any, ax: Any, rows: Sequence[dict[str, Any]], metric: str, x: str, y: str
+    fig: Any, ax: Any, g: dict[tuple[float, ...], float], metric: str, x: str, y: str
 ) -> None:
-    g = _groups(rows, [x, y], metric)
     xs = sorted({k[0] for k in g})
     ys = sorted({k[1] for k in g})
     values = np.array(list(g.values()))
