@@ -432,6 +432,16 @@ def _cytoplasm(n: NDArray[np.float32], s: float, radius_range_um: tuple[float, f
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
     area_lo = 0.5 * math.pi * r_lo**2
     area_hi = 1.6 * math.pi * r_hi**2
+    # a compact dark disc larger than the accepted range means a wrong scale, not a missing cell
+    for i in range(1, n_lab):
+        bw, bh, area = stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT], stats[i, 4]
+        if area > area_hi and area > 0.6 * bw * bh and max(bw, bh) < 1.5 * min(bw, bh):
+            r_um = math.sqrt(area / math.pi) * s
+            raise DetectionError(
+                f"cytoplasm not found: the dark disc in the image has a radius of {r_um:.0f} µm"
+                f" at {s:g} µm/px, outside {radius_range_um[0]:g}-{radius_range_um[1]:g} µm;"
+                " check --um-per-px"
+            )
     cands = [i for i in range(1, n_lab) if area_lo <= stats[i, cv2.CC_STAT_AREA] <= area_hi]
     if not cands:
         raise DetectionError(where)

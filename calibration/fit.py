@@ -264,6 +264,8 @@ def contact_geometry(
     d = params.pipettes.injection_outer_diameter_um
     bevel = d / math.tan(2.0 * params.pipettes.half_apex_rad)
     tx, ty = tip_um
+    if tx > a or ty > a or ty + d < -a or tx + 1000.0 < -a:  # bounding boxes apart
+        return 0.0, math.nan, None
     far = 1000.0
     poly = np.array([[tx, ty], [tx + far, ty], [tx + far, ty + d], [tx + bevel, ty + d]])
     t = np.linspace(0.0, 2 * math.pi, n_samples, endpoint=False)
@@ -370,7 +372,7 @@ def events_from_log(
                 events.append(
                     Event(
                         x_um2=depth**2 * sine,
-                        rotated=turned > angle_tol_deg,
+                        rotated=bool(turned > angle_tol_deg),
                         depth_um=depth,
                         alpha_deg=math.degrees(alpha),
                     )
@@ -379,7 +381,9 @@ def events_from_log(
     return events
 
 
-def _threshold_point(x: NDArray[np.float64], y: NDArray[np.bool_]) -> tuple[float, bool]:
+def _threshold_point(
+    x: NDArray[np.float64], y: NDArray[np.bool_], n_grid: int = 120
+) -> tuple[float, bool]:
     """Threshold estimate from events: bracket middle if separable, else logistic ML."""
     lx = np.log(x)
     no, yes = lx[~y], lx[y]
@@ -390,7 +394,7 @@ def _threshold_point(x: NDArray[np.float64], y: NDArray[np.bool_]) -> tuple[floa
     if no.max() < yes.min():
         return float(np.exp(0.5 * (no.max() + yes.min()))), True
     # logistic in log x, maximum likelihood on a grid of thresholds and widths
-    grid_c = np.linspace(float(np.percentile(lx, 2)), float(np.percentile(lx, 98)), 120)
+    grid_c = np.linspace(float(np.percentile(lx, 2)), float(np.percentile(lx, 98)), n_grid)
     widths = np.array([0.02, 0.05, 0.1, 0.2, 0.4])
     z = (lx[None, None, :] - grid_c[None, :, None]) / widths[:, None, None]
     ll = np.where(y, -np.logaddexp(0, -z), -np.logaddexp(0, z)).sum(axis=2)
@@ -443,7 +447,7 @@ def fit_threshold(
         idx = rng.integers(0, len(x), len(x))
         if y[idx].all() or (~y[idx]).all():
             continue
-        boots.append(_threshold_point(x[idx], y[idx])[0])
+        boots.append(_threshold_point(x[idx], y[idx], n_grid=50)[0])
     if boots:
         lo, hi = (float(v) for v in np.percentile(boots, [2.5, 97.5]))
     else:
@@ -532,7 +536,7 @@ def fit_log(
         threshold_ci95_um2=ci,
         bracket_um2=bracket,
         n_events=len(events),
-        n_rotate=sum(e.rotated for e in events),
+        n_rotate=int(sum(e.rotated for e in events)),
         separable=sep,
         free_parameter=free,
         value=float(value),
