@@ -117,7 +117,7 @@ def test_illumination_is_flattened(plain_images):
 def test_steps_name_what_is_missing():
     rng = np.random.default_rng(0)
     empty = np.clip(170 + rng.normal(0, 3, (480, 640)), 0, 255).astype(np.uint8)
-    with pytest.raises(DetectionError, match="cytoplasm not found.*check --um-per-px"):
+    with pytest.raises(DetectionError, match=r"cytoplasm not found.*check --um-per-px"):
         detect_cytoplasm(empty, 0.6)
     with pytest.raises(DetectionError, match="injection pipette not found"):
         detect_injection_pipette(empty, 0.6)

@@ -37,7 +37,7 @@ def test_truth_geometry_is_consistent(plain_images):
         assert x0 == 0.0 and 96.0 <= (y1 - y0) * s <= 104.0
         assert x1 < zx - b
         # the injection tip is right of the holding pipette, and its body reaches the border
-        tx, ty = t["injection_pipette"]["tip_px"]
+        tx = t["injection_pipette"]["tip_px"][0]
         assert x1 < tx < si.image.shape[1] - 1.5 * t["injection_outer_diameter_px"]
         # the mask is the polar body's disc
         area = si.polar_body_mask.sum()
