@@ -6,8 +6,9 @@ parameters from manipulation data:
 * :mod:`calibration.synth` — synthetic micrographs of a held oocyte with exact ground truth;
 * :mod:`calibration.detect` — steps 1-4: cytoplasm, holding pipette, injection pipette, zona;
 * :mod:`calibration.polar_body` — step 5: a small U-Net (torch) and a classical fallback;
-* :mod:`calibration.pipeline` — the whole pipeline, per-step status, overlay, scene (step 6),
-  folders and videos;
+* :mod:`calibration.pipeline` — the whole pipeline (``calibration.pipeline.detect``; not
+  re-exported here, so that ``calibration.detect`` stays the module of steps 1-4), per-step
+  status, overlay, scene (step 6), folders and videos;
 * :mod:`calibration.abstract` — the 80 x 80 abstract frame of Fig. 3(q) for a detected scene;
 * :mod:`calibration.fit` — the rotation threshold that rotate/no-rotate events identify.
 
@@ -28,7 +29,6 @@ from calibration.detect import (
 )
 from calibration.pipeline import (
     Detection,
-    detect,
     detect_video,
     draw_overlay,
     load_image,
@@ -47,7 +47,6 @@ __all__ = [
     "SynthImage",
     "SynthStyle",
     "Zona",
-    "detect",
     "detect_cytoplasm",
     "detect_holding_pipette",
     "detect_injection_pipette",

@@ -307,13 +307,17 @@ def normalise_illumination(image: NDArray[Any], um_per_px: float) -> NDArray[np.
     m = np.zeros((4, 4))
     m[0, 0], m[0, 1], m[1, 0], m[0, 2], m[1, 1], m[2, 0] = c[0], c[1], c[2], c[3], c[4], c[5]
     m[0, 3], m[1, 2], m[2, 1], m[3, 0] = c[6], c[7], c[8], c[9]
-    bg = (vy.T @ m @ ux).astype(np.float32)
+    rows = (m @ ux).astype(np.float32)  # (4, W): the u-polynomial of each power of v
+    vy32 = vy.astype(np.float32)
+    bg = vy32[0][:, None] * rows[0][None, :]
+    for i in range(1, 4):
+        bg += vy32[i][:, None] * rows[i][None, :]
     return g / np.maximum(bg, 1.0)
 
 
 def _noise_sigma(n: NDArray[np.float32]) -> float:
     """Robust per-pixel noise level of a normalised image (MAD of a high-pass)."""
-    hp = n[::2, ::2] - cv2.GaussianBlur(n, (0, 0), 2.0)[::2, ::2]
+    hp = (n - cv2.GaussianBlur(n, (0, 0), 2.0))[::4, ::4]
     return float(1.4826 * np.median(np.abs(hp - np.median(hp)))) + 1e-4
 
 
@@ -409,6 +413,21 @@ def _check_scale(um_per_px: float) -> None:
 
 
 def _cytoplasm(n: NDArray[np.float32], s: float, radius_range_um: tuple[float, float]) -> Cytoplasm:
+    # at half resolution while a 30 µm radius stays over 20 px (speed; the circle fit
+    # to hundreds of boundary points keeps the centre well within a pixel)
+    if radius_range_um[0] / s >= 40.0:
+        h, w = n.shape
+        half = cv2.resize(n, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        fx, fy = w / (w // 2), h / (h // 2)
+        c = _cytoplasm_at(half, s * fx, radius_range_um)
+        x, y = c.center_px
+        return Cytoplasm(((x + 0.5) * fx - 0.5, (y + 0.5) * fy - 0.5), c.radius_px * fx)
+    return _cytoplasm_at(n, s, radius_range_um)
+
+
+def _cytoplasm_at(
+    n: NDArray[np.float32], s: float, radius_range_um: tuple[float, float]
+) -> Cytoplasm:
     h, w = n.shape
     r_lo, r_hi = radius_range_um[0] / s, radius_range_um[1] / s
     where = (
@@ -446,7 +465,7 @@ def _cytoplasm(n: NDArray[np.float32], s: float, radius_range_um: tuple[float, f
     if not cands:
         raise DetectionError(where)
     # Hough on a half-resolution copy of the candidate masks, then refine at full resolution
-    f = 2 if r_lo > 30 else 1
+    f = 2 if r_lo > 60 else 1
     mask = np.isin(labels, cands).astype(np.uint8) * 255
     small = cv2.resize(mask, (w // f, h // f), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (0, 0), 1.5)
@@ -553,27 +572,43 @@ def _holding(n: NDArray[np.float32], s: float, cyto: Cytoplasm) -> HoldingPipett
         )
     y0c = int(min(stats[i, cv2.CC_STAT_TOP] for i in parts))
     y1c = int(max(stats[i, cv2.CC_STAT_TOP] + stats[i, cv2.CC_STAT_HEIGHT] - 1 for i in parts))
-    bh = y1c - y0c + 1
-    if bh < 40.0 / s:
+    if y1c - y0c + 1 > 250.0 / s:
         raise DetectionError(
-            f"holding pipette not found: the band at the left border is only {bh * s:.0f} µm tall"
+            f"holding pipette not found: the band at the left border is {(y1c - y0c) * s:.0f}"
+            " µm tall"
         )
-    if bh > 250.0 / s:
-        raise DetectionError(
-            f"holding pipette not found: the band at the left border is {bh * s:.0f} µm tall"
-        )
-    # refine the outer walls on the row profile over the far (left) part of the crop
+    # The outer walls are the two dark lines of the row profile averaged over the far (left)
+    # part of the crop, 40-250 µm apart, centred within 12 µm of the cell (it is aspirated on
+    # the axis), that bracket the pieces found above (one wall alone may survive the opening at
+    # low contrast).
     x_far = max(4, int(0.7 * x_crop))
     prof = crop[:, :x_far].mean(axis=1)
-    win = max(3, int(15.0 / s))
-
-    def _dip(y_guess: float) -> float:
-        lo = max(0, int(y_guess) - win)
-        hi = min(h, int(y_guess) + win + 1)
-        i = int(np.argmin(prof[lo:hi]))
-        return lo + _parabola_peak(prof[lo:hi], i)
-
-    y0, y1 = _dip(y0c), _dip(y1c)
+    noise = sigma / math.sqrt(x_far)
+    mins = np.nonzero((prof[1:-1] <= prof[:-2]) & (prof[1:-1] <= prof[2:]))[0] + 1
+    mins = mins[1.0 - prof[mins] > 3 * noise]  # significant dips only
+    best: tuple[float, int, int] | None = None
+    tol = 15.0 / s
+    for i, ya in enumerate(mins):
+        for yb in mins[i + 1 :]:
+            if not 40.0 / s <= yb - ya <= 250.0 / s:
+                continue
+            if ya > y0c + tol or yb < y1c - tol:  # must contain the pieces
+                continue
+            # the cell is aspirated on the pipette's axis
+            offset_um = abs(0.5 * (ya + yb) - cy) * s
+            if offset_um > 12.0:
+                continue
+            depth = (1.0 - prof[ya]) + (1.0 - prof[yb])
+            score = depth - 0.002 * offset_um
+            if depth > 6 * noise and (best is None or score > best[0]):
+                best = (score, int(ya), int(yb))
+    if best is None:
+        raise DetectionError(
+            "holding pipette not found: no pair of dark walls 40-250 µm apart, centred on the"
+            " cell, at the left border"
+        )
+    y0 = _parabola_peak(prof, best[1])
+    y1 = _parabola_peak(prof, best[2])
     if y1 - y0 < 30.0 / s:
         raise DetectionError("holding pipette not found: its walls are too close together")
     # the tip face, on the column profile through the glass walls
@@ -586,7 +621,13 @@ def _holding(n: NDArray[np.float32], s: float, cyto: Cytoplasm) -> HoldingPipett
     x_end = min(w, int(cx))
     colp = cv2.GaussianBlur(n[rows, :x_end], (0, 0), 1.0).mean(axis=0)
     wall = float(np.median(colp[int(0.1 * x_crop) : int(0.5 * x_crop) + 1]))
-    mid = 0.5 * (wall + 1.0)
+    # the background level next to the pipette, above and below it
+    bg_rows = np.r_[
+        max(0, int(y0 - 30.0 / s)) : max(0, int(y0 - 5.0 / s)),
+        int(y1 + 5.0 / s) : min(h, int(y1 + 30.0 / s)),
+    ]
+    bg = float(np.median(crop[bg_rows, : int(0.5 * x_crop) + 1])) if len(bg_rows) else 1.0
+    mid = 0.5 * (wall + bg)
     start = int(0.5 * x_crop)
     above = np.nonzero(colp[start:] > mid)[0] if wall < mid else np.array([], dtype=int)
     if len(above) == 0:
@@ -595,7 +636,7 @@ def _holding(n: NDArray[np.float32], s: float, cyto: Cytoplasm) -> HoldingPipett
     lo = max(start, x_cross - int(4.0 / s))
     seg = colp[lo : x_cross + 1]
     i = int(np.argmin(seg))
-    x1 = lo + _parabola_peak(seg, i) if seg[i] < wall - 0.3 * (1.0 - wall) else float(x_cross)
+    x1 = lo + _parabola_peak(seg, i) if seg[i] < wall - 0.3 * (bg - wall) else float(x_cross)
     return HoldingPipette(bbox_px=(0.0, float(y0), float(x1), float(y1)))
 
 

@@ -176,7 +176,6 @@ def _classical(n: NDArray[np.float32], s: float, cyto: Cytoplasm, zona: Zona | N
     t_img = math.atan2(float((wts * np.sin(theta)).sum()), float((wts * np.cos(theta)).sum()))
     width = (hi - lo + 1) * (2 * math.pi / n_theta)
     rho = 0.5 * (j0 + j1)
-    r_pb = max(rho * math.sin(0.5 * width) / 0.9, 3.0 / s)
     # radial extent along the peak direction: the outer edge of the dark polar body
     ray = polar[round(math.degrees(t_img) % 360.0) % n_theta]
     thr = 1.0 - (base + 0.5 * peak)
@@ -185,6 +184,12 @@ def _classical(n: NDArray[np.float32], s: float, cyto: Cytoplasm, zona: Zona | N
         if ray[j] > thr:
             r_out = float(j)
             break
+    # a circle of radius r centred at r_out - r spans ±width/2 at the band radius rho:
+    # rho² + (r_out - r)² - r² = 2 rho (r_out - r) cos(width / 2), linear in r
+    cb = math.cos(0.5 * width)
+    den = 2.0 * (r_out - rho * cb)
+    r_pb = (rho**2 + r_out**2 - 2.0 * rho * r_out * cb) / den if den > 0 else 0.0
+    r_pb = float(np.clip(r_pb, 3.0 / s, 15.0 / s))
     d = max(r_out - r_pb, rc - r_pb)
     px = ccx + d * math.cos(t_img)
     py = ccy + d * math.sin(t_img)
