@@ -478,7 +478,14 @@ def _unet_detect(
     k = m[0, 0]
     px = (rx - m[0, 2]) / k
     py = (ry - m[1, 2]) / k
-    radius = math.sqrt(float(stats[best, cv2.CC_STAT_AREA]) / math.pi) / k
+    # soft area: the probability mass around the component (a thresholded area shrinks when the
+    # network is unsure, e.g. at low contrast)
+    x0, y0 = stats[best, cv2.CC_STAT_LEFT], stats[best, cv2.CC_STAT_TOP]
+    bw, bh = stats[best, cv2.CC_STAT_WIDTH], stats[best, cv2.CC_STAT_HEIGHT]
+    pad = 2
+    win = prob[max(0, y0 - pad) : y0 + bh + pad, max(0, x0 - pad) : x0 + bw + pad]
+    area = max(float(win.sum()), float(stats[best, cv2.CC_STAT_AREA]))
+    radius = math.sqrt(area / math.pi) / k
     cx, cy = center
     return PolarBody(
         center_px=(float(px), float(py)),
