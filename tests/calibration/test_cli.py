@@ -163,3 +163,30 @@ def test_train_polar_body_tiny(tmp_path):
     net = load_polar_body_unet(out)
     prob = net.predict(np.zeros((64, 64), np.float32))
     assert prob.shape == (64, 64) and 0.0 <= prob.min() <= prob.max() <= 1.0
+
+
+def test_calibrate_without_subcommand_prints_help(capsys):
+    assert main(["calibrate"]) == 0
+    assert "train-polar-body" in capsys.readouterr().out
+
+
+def test_fit_a_csv_log_with_a_scene(tmp_path, capsys):
+    from calibration.fit import identifiable_combination, simulate_log
+    from cellsim.params import SimParams
+    from cellsim.scene import save_scene
+
+    p = SimParams().replace(youngs_modulus_pa=9000.0, holding_pressure_pa=4500.0)
+    log = simulate_log(p, np.random.default_rng(5), n_pokes=4)
+    csv = tmp_path / "tracked.csv"
+    lines = ["frame,tip_x_um,tip_y_um,polar_angle_deg"]
+    pairs = zip(log.tip_um, log.polar_angle_deg, strict=True)
+    lines += [f"{i},{x},{y},{a}" for i, ((x, y), a) in enumerate(pairs)]
+    csv.write_text("\n".join(lines) + "\n")
+    scene = tmp_path / "scene.json"
+    save_scene(log.scene, scene)
+    rc = main(["calibrate", "fit", str(csv), "--scene", str(scene), "--json",
+               "--fix", "youngs_modulus_pa=9000", "--free", "holding_pressure_pa"])  # fmt: skip
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["threshold_um2"] == pytest.approx(identifiable_combination(p), rel=0.10)
+    assert out["holding_pressure_pa"] == pytest.approx(4500.0, rel=0.10)

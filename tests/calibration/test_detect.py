@@ -15,6 +15,7 @@ from calibration.detect import (
     normalise_illumination,
 )
 from calibration.polar_body import detect_polar_body, detect_polar_body_classical
+from cellsim.errors import CellsimError
 
 
 def _dist_um(p, q, s):
@@ -167,3 +168,25 @@ def test_colour_and_16bit_give_the_same_cytoplasm(plain_images):
     for other in (col, deep):
         assert math.dist(other.center_px, ref.center_px) < 0.5
         assert other.radius_px == pytest.approx(ref.radius_px, abs=0.5)
+
+
+def test_auto_falls_back_to_classical_without_weights(plain_images, monkeypatch, tmp_path):
+    import calibration.polar_body as pbm
+
+    monkeypatch.setattr(pbm, "default_weights_path", lambda: tmp_path / "absent.pt")
+    pbm._CACHE.clear()
+    si = plain_images[0]
+    s = si.truth["um_per_px"]
+    cyto, _, _, zona = _steps(si)
+    pb = detect_polar_body(si.image, s, cyto, zona, method="auto")
+    assert pb.method == "classical"
+    assert abs((pb.angle_deg - si.truth["polar_body"]["angle_deg"] + 180) % 360 - 180) <= 5.0
+    with pytest.raises(CellsimError, match="U-Net weights are not installed"):
+        detect_polar_body(si.image, s, cyto, zona, method="unet")
+    with pytest.raises(CellsimError, match="not found"):
+        detect_polar_body(si.image, s, cyto, zona, weights=tmp_path / "missing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(CellsimError, match="cannot be read"):
+        detect_polar_body(si.image, s, cyto, zona, weights=bad)
+    pbm._CACHE.clear()
