@@ -618,7 +618,7 @@ def simulate_log(
                 return
 
     for _ in range(n_pokes):
-        # approach from the right at a height that gives contact angles of about 20-75°
+        # approach from the right at a height that gives contact angles of about 25-75°
         ang = math.radians(rng.uniform(25.0, 75.0))
         r_cell = world.params.cell.semi_minor_um
         y = r_cell * math.sin(ang)
