@@ -2,10 +2,12 @@
 
 Generates N synthetic 640x480 images of varied style (hard cases each with probability 0.15:
 polar body near the holding pipette, pipette touching the cell, low contrast) with a seed that the
-U-Net never saw (it was trained with seed 0), runs :func:`calibration.pipeline.detect` on each and
-prints a markdown table of median errors against the goals of the calibration issue, a
-breakdown by hard case, the per-image time of the whole pipeline (steps 1-5, U-Net included,
-after one warm-up image) and the identification of simulated logs.
+U-Net never saw (it was trained with seed 0), runs :func:`calibration.pipeline.detect` on each,
+once per zona method of step 4 (``zona_method=``, :data:`calibration.detect.ZONA_METHODS`), and
+prints a markdown table of median errors against the goals of the calibration issue (the zona
+for both methods, everything else with the default one), a breakdown by hard case, the per-image
+time of the whole pipeline with each zona method (steps 1-5, U-Net included, after one warm-up
+image) and the identification of simulated logs.
 
 Usage::
 
@@ -20,7 +22,7 @@ import time
 
 import numpy as np
 
-from calibration.detect import as_gray, normalise_illumination
+from calibration.detect import ZONA_METHODS, as_gray, normalise_illumination
 from calibration.fit import fit_log, identifiable_combination, simulate_log
 from calibration.pipeline import angle_error_deg, detect
 from calibration.polar_body import _classical
@@ -28,15 +30,27 @@ from calibration.synth import random_style, synthesize
 from cellsim.params import SimParams, load_preset
 
 
+def _zona_errors(det, t, method):
+    if det.zona is None:
+        return {}
+    a, b = t["zona"]["axes_px"]
+    return {
+        f"zona_a_pct_{method}": 100 * abs(det.zona.axes_px[0] / a - 1),
+        f"zona_b_pct_{method}": 100 * abs(det.zona.axes_px[1] / b - 1),
+        f"zona_c_um_{method}": math.dist(det.zona.center_px, t["zona"]["center_px"])
+        * t["um_per_px"],
+    }
+
+
+def _label(text, method):
+    return f"{text}, {method}" + (" (default)" if method == ZONA_METHODS[0] else "")
+
+
 def _errors(det, t):
     s = t["um_per_px"]
     e = {}
     if det.cytoplasm is not None:
         e["cyto_um"] = math.dist(det.cytoplasm.center_px, t["cytoplasm"]["center_px"]) * s
-    if det.zona is not None:
-        a, b = t["zona"]["axes_px"]
-        e["zona_a_pct"] = 100 * abs(det.zona.axes_px[0] / a - 1)
-        e["zona_b_pct"] = 100 * abs(det.zona.axes_px[1] / b - 1)
     if det.holding_pipette is not None:
         d = np.abs(np.subtract(det.holding_pipette.bbox_px, t["holding_pipette"]["bbox_px"]))
         e["hold_um"] = float(d[1:].max()) * s
@@ -61,14 +75,21 @@ def main() -> None:
 
     rng = np.random.default_rng(args.seed)
     images = [synthesize(rng, random_style(rng, 0.15)) for _ in range(args.n)]
-    detect(images[0].image, images[0].truth["um_per_px"])  # warm-up: torch import, weights
-    rows, times, cls_err = [], [], []
+    for m in ZONA_METHODS:  # warm-up: torch import, weights
+        detect(images[0].image, images[0].truth["um_per_px"], zona_method=m)
+    rows, cls_err = [], []
+    times = {m: [] for m in ZONA_METHODS}
     for si in images:
         t = si.truth
-        t0 = time.perf_counter()
-        det = detect(si.image, t["um_per_px"])
-        times.append(time.perf_counter() - t0)
-        e = _errors(det, t)
+        e = {}
+        for m in ZONA_METHODS:  # the default first: the other rows use its detections
+            t0 = time.perf_counter()
+            det_m = detect(si.image, t["um_per_px"], zona_method=m)
+            times[m].append(time.perf_counter() - t0)
+            e.update(_zona_errors(det_m, t, m))
+            if m == ZONA_METHODS[0]:
+                det = det_m
+        e.update(_errors(det, t))
         e["hard"] = tuple(si.style.hard_cases)
         rows.append(e)
         if det.cytoplasm is not None:  # the classical fallback on the same detections
@@ -88,8 +109,9 @@ def main() -> None:
     print("|---|---|---|---|---|")
     spec = [
         ("cytoplasm centre [µm]", "cyto_um", "≤ 2"),
-        ("zona semi-major [%]", "zona_a_pct", "≤ 3"),
-        ("zona semi-minor [%]", "zona_b_pct", "≤ 3"),
+        *[(_label("zona semi-major [%]", m), f"zona_a_pct_{m}", "≤ 3") for m in ZONA_METHODS],
+        *[(_label("zona semi-minor [%]", m), f"zona_b_pct_{m}", "≤ 3") for m in ZONA_METHODS],
+        *[(_label("zona centre [µm]", m), f"zona_c_um_{m}", "") for m in ZONA_METHODS],
         ("holding-pipette edges, worst of 3 [µm]", "hold_um", "≤ 5"),
         ("injection tip [µm]", "tip_um", "≤ 5"),
         ("polar-body angle, U-Net [°]", "pb_deg", "≤ 5"),
@@ -108,22 +130,25 @@ def main() -> None:
         f"| polar body detected with angle error ≤ 5°, U-Net | ≥ 95% | {100 * pb_rate:.1f}% | | |"
     )
     print(f"| same, classical fallback | | {100 * cls_rate:.1f}% | | |")
-    ms = 1000 * np.asarray(times)
-    print(
-        f"| whole pipeline per 640×480 image [ms] | ≤ 50 | {np.median(ms):.1f} |"
-        f" {np.percentile(ms, 90):.1f} | |"
-    )
+    for m in ZONA_METHODS:
+        ms = 1000 * np.asarray(times[m])
+        print(
+            f"| {_label('whole pipeline per 640×480 image [ms]', m)} | ≤ 50 |"
+            f" {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | |"
+        )
 
-    print("\n| hard case | images | cytoplasm [µm] | tip [µm] | zona a [%] | PB ≤ 5° |")
-    print("|---|---|---|---|---|---|")
+    zona_cols = "".join(f" zona a [%], {m} |" for m in ZONA_METHODS)
+    print(f"\n| hard case | images | cytoplasm [µm] | tip [µm] |{zona_cols} PB ≤ 5° |")
+    print("|---|---|---|---|" + "---|" * len(ZONA_METHODS) + "---|")
     for case in ("none", "pb_near_holding", "touching", "low_contrast"):
         sel = [r for r in rows if (not r["hard"] if case == "none" else case in r["hard"])]
         if not sel:
             continue
         rate = np.mean([r.get("pb_deg", float("inf")) <= 5.0 for r in sel])
+        zona = "".join(f" {_med(sel, f'zona_a_pct_{m}')[0]:.2f} |" for m in ZONA_METHODS)
         print(
             f"| {case} | {len(sel)} | {_med(sel, 'cyto_um')[0]:.2f} | {_med(sel, 'tip_um')[0]:.2f}"
-            f" | {_med(sel, 'zona_a_pct')[0]:.2f} | {100 * rate:.0f}% |"
+            f" |{zona} {100 * rate:.0f}% |"
         )
 
     if args.logs:

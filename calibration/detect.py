@@ -19,9 +19,11 @@ operations alone are coarser than the accuracy goals:
 3. injection pipette: its two dark walls are found at the right border (this closes its contour at
    the border, as in the paper), the candidate is filtered by its width and aspect ratio, and the
    bevel (upper-left to lower-left vertex) is fitted row by row; the tip is the lower-left vertex;
-4. zona pellucida: radial edges (non-maximum suppressed gradient, as Canny) about the cytoplasm
-   centre, with the cytoplasm disc and both pipettes removed; the outermost edge of every ray is
-   kept and an ellipse is fitted with outlier rejection, then checked against an area range.
+4. zona pellucida, two methods (``detect_zona(..., method=)``): ``"canny"`` (the default, the
+   paper's) takes Canny edges, subtracts the cytoplasm disc and both pipettes, closes the edge
+   with a morphological closing and keeps the components that pass an area filter; ``"radial"``
+   takes the outermost rising edge (non-maximum suppressed gradient) of every ray outward of
+   the cytoplasm. Both fit an ellipse with outlier rejection and check it against an area range.
 
 All thresholds that are lengths are given in micrometres and converted with ``um_per_px``.
 """
@@ -41,6 +43,7 @@ from cellsim.errors import CellsimError
 
 __all__ = [
     "CYTOPLASM_RADIUS_UM",
+    "ZONA_METHODS",
     "ZONA_SEMI_AXIS_UM",
     "Cytoplasm",
     "DetectionError",
@@ -60,6 +63,9 @@ CYTOPLASM_RADIUS_UM = (30.0, 75.0)
 
 ZONA_SEMI_AXIS_UM = (40.0, 100.0)
 """Accepted semi-axes of the zona pellucida's outer edge [µm]."""
+
+ZONA_METHODS = ("canny", "radial")
+"""Methods of :func:`detect_zona` (step 4); the first is the default."""
 
 MAX_IMAGE_SIDE_PX = 8192
 """Largest accepted image side [px]."""
@@ -819,9 +825,38 @@ def detect_zona(
     holding: HoldingPipette | None = None,
     injection: InjectionPipette | None = None,
     *,
+    method: str = ZONA_METHODS[0],
     semi_axis_range_um: tuple[float, float] = ZONA_SEMI_AXIS_UM,
 ) -> Zona:
     """Find the outer edge of the zona pellucida and fit an ellipse (step 4).
+
+    Two methods find the edge points, in a ring 3-40 µm outside the cytoplasm; both fit the
+    ellipse with outlier rejection and check it against the same range of semi-axes:
+
+    * ``"canny"`` (default), the paper's method, Fig. 3(j)-(m): ``cv2.Canny`` on the
+      illumination-normalised image blurred with σ = 1 px. Its high threshold is Otsu's
+      threshold of the gradient magnitudes in the ring, but at least 5 noise standard
+      deviations of a gradient component (from the image's noise level), the low one half of
+      it, at least 2; only edges rising away from the cytoplasm are kept (the outer edge of the
+      zona is the step from its dark outer line to the brighter medium). The cytoplasm (a disc
+      3 µm larger) and the holding pipette's rectangle (3 µm larger) are subtracted, the
+      injection pipette is removed with its quadrilateral of step 3, dilated by 3 µm, and the
+      edge is closed with a disc of 2 µm radius. The area filter keeps the components that run
+      along the cell for at least 10°; the outermost pixel of those in every direction about the
+      cytoplasm centre (the outer contour) goes to ``cv2.fitEllipse``, and the ellipse must
+      enclose the cytoplasm;
+    * ``"radial"``: the rising edge (non-maximum suppressed gradient) along 360 rays outward
+      of the cytoplasm, with the cytoplasm disc and both pipettes removed; the centre of the
+      dark outer line just inside the outermost edge of every ray.
+
+    ``"canny"`` is the default because it is the more accurate of the two on the benchmark
+    (``benchmarks/calibration_accuracy.py --n 200 --seed 2024``, ``BENCHMARKS.md``): median
+    semi-axis errors of 0.9 % against 1.3-1.4 % for ``"radial"`` (90th percentile 1.1 %
+    against 1.9 %), also with the injection pipette touching the cell, and a centre within
+    0.04 µm against 0.3 µm (90th percentiles); both meet the 3 % goal, at the same speed.
+    Both errors are mostly a bias: the radial method finds the dark outer line's minimum,
+    which the bright halo outside it pulls inward; Canny marks the line's outer flank, about a
+    pixel outside its centre.
 
     Parameters
     ----------
@@ -833,8 +868,10 @@ def detect_zona(
         Result of step 1: the search runs outward from its edge.
     holding, injection : HoldingPipette or InjectionPipette, optional
         Results of steps 2 and 3; their pixels are removed from the edge map.
+    method : {"canny", "radial"}, default "canny"
+        How the edge points are found (see above).
     semi_axis_range_um : tuple of float, default :data:`ZONA_SEMI_AXIS_UM`
-        Accepted semi-axes [µm] (the area filter).
+        Accepted semi-axes of the fitted ellipse [µm].
 
     Returns
     -------
@@ -844,10 +881,21 @@ def detect_zona(
     ------
     DetectionError
         If too few edge points are found or the fitted ellipse is implausible.
+    ValueError
+        If ``method`` is not one of :data:`ZONA_METHODS`.
     """
     _check_scale(um_per_px)
+    _check_zona_method(method)
     n = normalise_illumination(as_gray(image), um_per_px)
-    return _zona(n, um_per_px, cytoplasm, holding, injection, semi_axis_range_um)
+    return _zona(n, um_per_px, cytoplasm, holding, injection, semi_axis_range_um, method=method)
+
+
+def _check_zona_method(method: str) -> None:
+    """Raise a one-line ``ValueError`` unless ``method`` is one of :data:`ZONA_METHODS`."""
+    if method not in ZONA_METHODS:
+        raise ValueError(
+            f"zona method {method!r}: expected one of {', '.join(map(repr, ZONA_METHODS))}"
+        )
 
 
 def _zona(
@@ -857,6 +905,22 @@ def _zona(
     holding: HoldingPipette | None,
     injection: InjectionPipette | None,
     semi_axis_range_um: tuple[float, float] = ZONA_SEMI_AXIS_UM,
+    *,
+    method: str = ZONA_METHODS[0],
+) -> Zona:
+    _check_zona_method(method)
+    if method == "canny":
+        return _zona_canny(n, s, cyto, holding, injection, semi_axis_range_um)
+    return _zona_radial(n, s, cyto, holding, injection, semi_axis_range_um)
+
+
+def _zona_radial(
+    n: NDArray[np.float32],
+    s: float,
+    cyto: Cytoplasm,
+    holding: HoldingPipette | None,
+    injection: InjectionPipette | None,
+    semi_axis_range_um: tuple[float, float],
 ) -> Zona:
     h, w = n.shape
     cx, cy = cyto.center_px
@@ -922,6 +986,164 @@ def _zona(
             f"zona pellucida not found: only {len(xs)} edge points outside the cytoplasm"
         )
     pts = np.column_stack([xs, ys]).astype(np.float32)
+    return _fit_zona(pts, s, semi_axis_range_um)
+
+
+def _gradient_noise_gain(sigma_px: float) -> float:
+    """Standard deviation of a 3x3 Sobel derivative of unit white noise blurred with ``sigma_px``.
+
+    The root sum of squares of the combined (Gaussian then Sobel) kernel, so that the Canny
+    thresholds can be set in units of the gradient's noise.
+    """
+    k = 2 * math.ceil(4 * sigma_px) + 7
+    delta = np.zeros((k, k), np.float32)
+    delta[k // 2, k // 2] = 1.0
+    kern = cv2.Sobel(cv2.GaussianBlur(delta, (0, 0), sigma_px), cv2.CV_32F, 1, 0, ksize=3)
+    return float(np.sqrt(np.sum(np.square(kern, dtype=np.float64))))
+
+
+def _bilinear(img: NDArray[np.float32], x: NDArray[Any], y: NDArray[Any]) -> NDArray[np.float32]:
+    """Bilinear samples of an image at points (x, y) [px] (border pixels repeated)."""
+    mx = np.asarray(x, np.float32).reshape(1, -1)
+    my = np.asarray(y, np.float32).reshape(1, -1)
+    out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()
+
+
+def _zona_canny(
+    n: NDArray[np.float32],
+    s: float,
+    cyto: Cytoplasm,
+    holding: HoldingPipette | None,
+    injection: InjectionPipette | None,
+    semi_axis_range_um: tuple[float, float],
+) -> Zona:
+    # The paper's step 4, Fig. 3(j)-(m), on a crop around the cell (speed): the zona's outer
+    # edge lies 3-40 µm outside the cytoplasm, the same search ring as the radial method.
+    h, w = n.shape
+    cx, cy = cyto.center_px
+    r_c = cyto.radius_px
+    r_in, r_out = r_c + 3.0 / s, r_c + 40.0 / s
+    pad = 4
+    x0, x1 = max(0, int(cx - r_out) - pad), min(w, math.ceil(cx + r_out) + pad + 1)
+    y0, y1 = max(0, int(cy - r_out) - pad), min(h, math.ceil(cy + r_out) + pad + 1)
+    crop = n[y0:y1, x0:x1]
+    ch, cw = crop.shape
+    if ch < 16 or cw < 16:
+        raise DetectionError("zona pellucida not found: the cytoplasm is outside the image")
+    ccx, ccy = cx - x0, cy - y0
+    # Canny on the float image: our own Sobel derivatives (no 8-bit rounding) of the lightly
+    # blurred image, scaled so that the background is 1000
+    blur = 1.0
+    sm = cv2.GaussianBlur(crop, (0, 0), blur) * 1000.0
+    dxf = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3)
+    dyf = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
+    xx = np.arange(cw, dtype=np.float32)[None, :] - np.float32(ccx)
+    yy = np.arange(ch, dtype=np.float32)[:, None] - np.float32(ccy)
+    rr = np.sqrt(xx * xx + yy * yy)
+    # subtract the cytoplasm (a disc 3 µm larger), everything beyond the search ring and the
+    # image border (where the derivatives see a replicated border)
+    bad = (rr <= r_in) | (rr >= r_out)
+    bad[:1, :] |= y0 == 0
+    bad[-1:, :] |= y1 == h
+    bad[:, :1] |= x0 == 0
+    bad[:, -1:] |= x1 == w
+    margin = 3.0 / s
+    if holding is not None:  # subtract the holding pipette's rectangle, 3 µm larger
+        _hx0, hy0, hx1, hy1 = holding.bbox_px
+        bad |= (
+            (np.arange(cw)[None, :] + x0 <= hx1 + margin)
+            & (np.arange(ch)[:, None] + y0 >= hy0 - margin)
+            & (np.arange(ch)[:, None] + y0 <= hy1 + margin)
+        )
+    if injection is not None:  # remove the injection pipette: its region of step 3, dilated
+        bad |= _injection_mask((h, w), injection, margin)[y0:y1, x0:x1]
+    # thresholds from the image: the high one is Otsu's threshold of the gradient magnitudes in
+    # the search ring (edges against texture and background), but at least 5 noise standard
+    # deviations of a gradient component; the low one is half of it, at least 2 noise sigmas
+    mag = np.sqrt(dxf * dxf + dyf * dyf)
+    ring_mag = mag[~bad]
+    if ring_mag.size < 100:
+        raise DetectionError("zona pellucida not found: the pipettes hide most of its edge")
+    sigma_g = _gradient_noise_gain(blur) * _noise_sigma(crop) * 1000.0
+    top = float(ring_mag.max()) + 1e-6
+    u8 = np.clip(ring_mag * (255.0 / top), 0, 255).astype(np.uint8).reshape(-1, 1)
+    otsu, _ = cv2.threshold(u8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    hi = max(float(otsu) * top / 255.0, 5.0 * sigma_g)
+    lo = max(0.5 * hi, 2.0 * sigma_g)
+    dx = np.clip(np.rint(dxf), -32767, 32767).astype(np.int16)
+    dy = np.clip(np.rint(dyf), -32767, 32767).astype(np.int16)
+    edges = cv2.Canny(dx, dy, lo, hi, L2gradient=True) > 0
+    # the outer edge of the zona is the rise from its dark outer line to the bright medium:
+    # keep the edges whose gradient points away from the cytoplasm (as the radial method)
+    edges &= (dxf * xx + dyf * yy) > 0
+    edges &= ~bad
+    # close the zona's edge (gaps of up to 4 µm) with a disc of 2 µm radius
+    r_close = max(1, round(2.0 / s))
+    se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_close + 1,) * 2)
+    closed = cv2.morphologyEx(edges.astype(np.uint8), cv2.MORPH_CLOSE, se)
+    closed[bad] = 0
+    # area filter: components that run along the cell for at least 10° (texture, dust and
+    # noise are shorter) and have at least as many pixels as such an arc is long
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
+    ys, xs = np.nonzero(labels)
+    if len(xs) == 0:
+        raise DetectionError("zona pellucida not found: no edge outside the cytoplasm")
+    lab = labels[ys, xs]
+    n_bins = 720
+    ang = np.arctan2(ys - ccy, xs - ccx)
+    bins = (np.floor((ang + math.pi) * (n_bins / (2 * math.pi))).astype(np.int64)) % n_bins
+    span = np.bincount(np.unique(lab.astype(np.int64) * n_bins + bins) // n_bins, minlength=n_lab)
+    min_span = n_bins * 10 // 360
+    min_area = math.radians(10.0) * r_in
+    ok = (span >= min_span) & (stats[:, cv2.CC_STAT_AREA] >= min_area)
+    ok[0] = False
+    sel = ok[lab]
+    # the outer contour: the outermost pixel of the kept components in every direction, except
+    # along the cuts of the subtracted regions (those are not the zona's edge)
+    near_cut = cv2.dilate(bad.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    sel &= ~near_cut[ys, xs]
+    xs, ys, bins = xs[sel], ys[sel], bins[sel]
+    if len(xs) < 30:
+        raise DetectionError(
+            "zona pellucida not found: no edge outside the cytoplasm runs 10° along the cell"
+        )
+    r = rr[ys, xs]
+    order = np.lexsort((-r, bins))
+    first = np.r_[True, bins[order][1:] != bins[order][:-1]]
+    outer = order[first]
+    if len(outer) < 30:
+        raise DetectionError(
+            f"zona pellucida not found: only {len(outer)} edge points outside the cytoplasm"
+        )
+    # sub-pixel position of each edge point: the gradient-magnitude peak along the gradient
+    # (a parabola through the magnitudes one pixel before and after it)
+    px, py = xs[outer].astype(np.float32), ys[outer].astype(np.float32)
+    gx, gy = dxf[ys[outer], xs[outer]], dyf[ys[outer], xs[outer]]
+    gn = np.maximum(np.hypot(gx, gy), 1e-6)
+    ux, uy = gx / gn, gy / gn
+    m0 = mag[ys[outer], xs[outer]]
+    mm = _bilinear(mag, px - ux, py - uy)
+    mp = _bilinear(mag, px + ux, py + uy)
+    den = mm - 2.0 * m0 + mp
+    off = np.where(den < 0, 0.5 * (mm - mp) / np.where(den < 0, den, -1.0), 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    pts = np.column_stack([px + off * ux + x0, py + off * uy + y0]).astype(np.float32)
+    zona = _fit_zona(pts, s, semi_axis_range_um)
+    # plausibility: the zona encloses the cytoplasm
+    t = np.linspace(0.0, 2 * math.pi, 36, endpoint=False)
+    px, py = cx + r_c * np.cos(t), cy + r_c * np.sin(t)
+    ex, ey = zona.center_px
+    d = np.hypot(px - ex, py - ey)
+    if np.any(d > zona.radius_px(np.arctan2(-(py - ey), px - ex))):
+        raise DetectionError(
+            "zona pellucida not found: the fitted ellipse does not enclose the cytoplasm"
+        )
+    return zona
+
+
+def _fit_zona(pts: NDArray[np.float32], s: float, semi_axis_range_um: tuple[float, float]) -> Zona:
+    """Ellipse through edge points with outlier rejection, checked against the area range."""
     keep = np.ones(len(pts), dtype=bool)
     ell = cv2.fitEllipse(pts)
     for _ in range(5):

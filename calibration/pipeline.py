@@ -25,12 +25,14 @@ from numpy.typing import NDArray
 
 from calibration.detect import (
     CYTOPLASM_RADIUS_UM,
+    ZONA_METHODS,
     Cytoplasm,
     DetectionError,
     HoldingPipette,
     InjectionPipette,
     Zona,
     _check_scale,
+    _check_zona_method,
     _cytoplasm,
     _holding,
     _injection,
@@ -154,6 +156,7 @@ def detect(
     *,
     polar_body: str = "auto",
     weights: str | Path | None = None,
+    zona_method: str = ZONA_METHODS[0],
 ) -> Detection:
     """Run detection steps 1-5 on one micrograph.
 
@@ -167,6 +170,8 @@ def detect(
         Polar-body method (see :func:`calibration.polar_body.detect_polar_body`).
     weights : path-like, optional
         U-Net weights (default: the shipped ones).
+    zona_method : {"canny", "radial"}, default "canny"
+        Zona-pellucida method (see :func:`calibration.detect.detect_zona`).
 
     Returns
     -------
@@ -176,11 +181,12 @@ def detect(
     Raises
     ------
     ValueError
-        If ``um_per_px`` is not a positive number or the array is not a usable image (too small,
-        too large, uniform, not numeric).
+        If ``um_per_px`` is not a positive number, the array is not a usable image (too small,
+        too large, uniform, not numeric) or ``zona_method`` is unknown.
     """
     t0 = time.perf_counter()
     _check_scale(um_per_px)
+    _check_zona_method(zona_method)
     g = as_gray(image)
     h, w = g.shape
     f = 1.0
@@ -209,7 +215,7 @@ def detect(
     else:
         hold = run("holding_pipette", _holding, n, s, cyto)
         inj = run("injection_pipette", _injection, n, s, (8.0, 40.0))
-        zona = run("zona", _zona, n, s, cyto, hold, inj)
+        zona = run("zona", _zona, n, s, cyto, hold, inj, method=zona_method)
         run("polar_body", _polar_body, n, s, cyto, zona, method=polar_body, weights=weights)
     return Detection(
         um_per_px=float(um_per_px),
@@ -374,6 +380,7 @@ def detect_video(
     polar_body: str = "auto",
     every: int = 1,
     max_frames: int | None = None,
+    zona_method: str = ZONA_METHODS[0],
 ) -> Iterator[tuple[int, Detection]]:
     """Detect every ``every``-th frame of a video.
 
@@ -389,6 +396,8 @@ def detect_video(
         Frame stride.
     max_frames : int, optional
         Stop after this many detected frames.
+    zona_method : {"canny", "radial"}, default "canny"
+        Zona-pellucida method (see :func:`calibration.detect.detect_zona`).
 
     Yields
     ------
@@ -408,7 +417,7 @@ def detect_video(
     for i, frame in frames:
         if i % max(1, every):
             continue
-        yield i, detect(frame, um_per_px, polar_body=polar_body)
+        yield i, detect(frame, um_per_px, polar_body=polar_body, zona_method=zona_method)
         count += 1
         if max_frames is not None and count >= max_frames:
             break

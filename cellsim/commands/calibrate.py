@@ -78,6 +78,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     d.add_argument("--weights", default=None, help="U-Net weights (default: the shipped ones)")
     d.add_argument(
+        "--zona-method", choices=("canny", "radial"), default="canny",
+        help="how the outer edge of the zona pellucida is found: canny = the paper's method "
+        "(edge map with the cytoplasm and both pipettes removed, gaps closed, ellipse fit; the "
+        "more accurate on synthetic images); radial = the outermost edge along rays out from "
+        "the cytoplasm, then an ellipse fit. Try the other one if the yellow ellipse of the "
+        "overlay misses the zona (default: canny)",
+    )  # fmt: skip
+    d.add_argument(
         "--every", type=int, default=1, metavar="K", help="videos: every K-th frame (default: 1)"
     )
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -252,7 +260,10 @@ def _detect_file(src: Path, args: argparse.Namespace) -> tuple[Any, Any]:
 
     img = load_image(src)
     try:
-        det = detect(img, args.um_per_px, polar_body=args.polar_body, weights=args.weights)
+        det = detect(
+            img, args.um_per_px, polar_body=args.polar_body, weights=args.weights,
+            zona_method=args.zona_method,
+        )  # fmt: skip
     except ValueError as exc:
         raise ValueError(f"{src.name}: {exc}") from None
     return det, img
@@ -352,9 +363,13 @@ def _detect_video(src: Path, args: argparse.Namespace) -> int:
     from calibration.pipeline import detect_video, video_csv
     from cellsim.fileio import atomic_write_text
 
+    frames = detect_video(
+        src, args.um_per_px, polar_body=args.polar_body, every=args.every,
+        zona_method=args.zona_method,
+    )  # fmt: skip
     rows = []
     for i, det in tqdm(
-        detect_video(src, args.um_per_px, polar_body=args.polar_body, every=args.every),
+        frames,
         desc="frames",
         disable=not _progress(args),
     ):

@@ -48,6 +48,27 @@ def test_detect_one_image_json_and_outputs(synth_dir, tmp_path, capsys):
     assert scene["format"] == "cellsim-scene/1"
 
 
+def test_detect_zona_method_option(synth_dir, capsys):
+    from calibration.detect import ZONA_METHODS
+
+    truth = json.loads((synth_dir / "synth_0001.json").read_text())
+    argv = ["calibrate", "detect", str(synth_dir / "synth_0001.png"), "--um-per-px",
+            str(truth["um_per_px"]), "--polar-body", "classical", "--json"]  # fmt: skip
+    zona = {}
+    for method in (None, "canny", "radial"):
+        assert main(argv + ([] if method is None else ["--zona-method", method])) == 0
+        zona[method] = json.loads(capsys.readouterr().out)["zona"]
+        assert zona[method]["axes_px"] == pytest.approx(truth["zona"]["axes_px"], rel=0.03)
+    assert zona[None] == zona[ZONA_METHODS[0]]
+    assert zona["canny"] != zona["radial"]
+    with pytest.raises(SystemExit):
+        main([*argv, "--zona-method", "hough"])
+    assert "invalid choice: 'hough'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["calibrate", "detect", "--help"])
+    assert "--zona-method {canny,radial}" in capsys.readouterr().out
+
+
 def test_detect_folder(synth_dir, capsys):
     assert main(["calibrate", "detect", str(synth_dir), "--um-per-px", "0.6"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()

@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 
 from calibration.detect import (
+    ZONA_METHODS,
     Cytoplasm,
     DetectionError,
+    Zona,
     as_gray,
     detect_cytoplasm,
     detect_holding_pipette,
@@ -22,12 +24,12 @@ def _dist_um(p, q, s):
     return math.dist(p, q) * s
 
 
-def _steps(si):
+def _steps(si, zona_method=ZONA_METHODS[0]):
     s = si.truth["um_per_px"]
     cyto = detect_cytoplasm(si.image, s)
     hold = detect_holding_pipette(si.image, s, cyto)
     inj = detect_injection_pipette(si.image, s)
-    zona = detect_zona(si.image, s, cyto, hold, inj)
+    zona = detect_zona(si.image, s, cyto, hold, inj, method=zona_method)
     return cyto, hold, inj, zona
 
 
@@ -63,26 +65,62 @@ def test_injection_tip_within_5um_also_when_touching(plain_images, hard_images):
         assert inj.half_apex_deg == pytest.approx(t["half_apex_deg"], abs=4.0)
 
 
-def test_zona_semi_axes_within_3_percent(plain_images, hard_images):
+@pytest.mark.parametrize("method", ZONA_METHODS)
+def test_zona_semi_axes_within_3_percent(plain_images, hard_images, method):
     for si in _all(plain_images, hard_images):
         t = si.truth
-        _, _, _, zona = _steps(si)
+        _, _, _, zona = _steps(si, method)
         a, b = t["zona"]["axes_px"]
         assert zona.axes_px[0] == pytest.approx(a, rel=0.03)
         assert zona.axes_px[1] == pytest.approx(b, rel=0.03)
         assert _dist_um(zona.center_px, t["zona"]["center_px"], t["um_per_px"]) <= 2.0
 
 
-def test_zona_angle_follows_the_world_convention():
+@pytest.mark.parametrize(("method", "offset_px"), [("radial", 0.0), ("canny", 2.5)])
+def test_zona_angle_follows_the_world_convention(method, offset_px):
     # an elongated dark-edged ring, major axis at +30° (counter-clockwise, y up)
     img = np.full((400, 400), 180, np.uint8)
     rng = np.random.default_rng(3)
     cv2.ellipse(img, (200, 200), (120, 90), -30, 0, 360, 120, 3, cv2.LINE_AA)
     cv2.circle(img, (200, 200), 60, 70, -1, cv2.LINE_AA)
     img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
-    zona = detect_zona(img, 0.5, Cytoplasm((200.0, 200.0), 60.0))
+    zona = detect_zona(img, 0.5, Cytoplasm((200.0, 200.0), 60.0), method=method)
     assert zona.angle_deg == pytest.approx(30.0, abs=2.0)
-    assert zona.axes_px == pytest.approx((120.0, 90.0), abs=2.0)
+    # radial finds the centre of the dark line (5 px wide with anti-aliasing), Canny its outer
+    # flank, where the medium begins
+    assert zona.axes_px == pytest.approx((120.0 + offset_px, 90.0 + offset_px), abs=2.0)
+
+
+def test_canny_zona_with_the_injection_pipette_touching_the_cell():
+    from calibration.synth import random_style, synthesize, with_hard_cases
+
+    for seed in range(400, 404):
+        rng = np.random.default_rng(seed)
+        si = synthesize(rng, with_hard_cases(random_style(rng, 0.0), "touching"))
+        t, s = si.truth, si.truth["um_per_px"]
+        zt = Zona(tuple(t["zona"]["center_px"]), tuple(t["zona"]["axes_px"]),
+                  t["zona"]["angle_deg"])  # fmt: skip
+        # the generated tip lies on the zona's outer edge (indenting it by up to 2 µm)
+        tx, ty = t["injection_pipette"]["tip_px"]
+        cx, cy = zt.center_px
+        gap_px = math.hypot(tx - cx, ty - cy) - zt.radius_px(math.atan2(-(ty - cy), tx - cx))
+        assert -2.5 / s <= gap_px <= 0.5
+        _, _, _, zona = _steps(si, "canny")
+        assert zona.axes_px == pytest.approx(zt.axes_px, rel=0.03), seed
+        assert _dist_um(zona.center_px, zt.center_px, s) <= 2.0
+
+
+def test_zona_methods_name_what_is_missing():
+    rng = np.random.default_rng(1)
+    empty = np.clip(170 + rng.normal(0, 3, (480, 640)), 0, 255).astype(np.uint8)
+    disc = empty.copy()  # a cytoplasm without a zona around it
+    cv2.circle(disc, (320, 240), 80, 90, -1, cv2.LINE_AA)
+    for img in (empty, disc):
+        with pytest.raises(DetectionError, match="zona pellucida not found") as info:
+            detect_zona(img, 0.6, Cytoplasm((320.0, 240.0), 80.0), method="canny")
+        assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match="zona method 'hough'"):
+        detect_zona(empty, 0.6, Cytoplasm((320.0, 240.0), 80.0), method="hough")
 
 
 def test_polar_body_angle_within_5deg_both_methods(plain_images, hard_images):

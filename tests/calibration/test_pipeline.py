@@ -7,7 +7,7 @@ import pytest
 
 import cellsim  # noqa: F401  (registers CellRotation-v0)
 from calibration.abstract import abstract_frame
-from calibration.detect import DetectionError
+from calibration.detect import ZONA_METHODS, DetectionError, detect_zona
 from calibration.pipeline import (
     STEPS,
     angle_error_deg,
@@ -105,15 +105,32 @@ def test_partial_results_when_the_injection_pipette_is_missing(plain_images):
     assert (overlay[:20, :, 2] > 200).sum() > (overlay[:20, :, 0] > 200).sum()
 
 
-def test_no_cell_reports_cytoplasm_and_skips_the_rest():
+@pytest.mark.parametrize("zona_method", ZONA_METHODS)
+def test_no_cell_reports_cytoplasm_and_skips_the_rest(zona_method):
     rng = np.random.default_rng(1)
     img = np.clip(160 + rng.normal(0, 4, (480, 640)), 0, 255).astype(np.uint8)
-    det = detect(img, 0.6)
+    det = detect(img, 0.6, zona_method=zona_method)
     assert det.cytoplasm is None and det.polar_body is None
     assert det.status["cytoplasm"].startswith("cytoplasm not found")
     assert "not searched" in det.status["zona"]
     with pytest.raises(DetectionError, match="no scene"):
         scene_from_detection(det)
+
+
+def test_zona_method_is_threaded_through_detect(plain_images):
+    si = plain_images[1]
+    s = si.truth["um_per_px"]
+    zonas = {}
+    for method in ZONA_METHODS:
+        det = detect(si.image, s, polar_body="classical", zona_method=method)
+        assert det.ok, det.status
+        steps = (det.cytoplasm, det.holding_pipette, det.injection_pipette)
+        assert det.zona == detect_zona(si.image, s, *steps, method=method)
+        zonas[method] = det.zona
+    assert zonas["canny"] != zonas["radial"]
+    assert detect(si.image, s, polar_body="classical").zona == zonas[ZONA_METHODS[0]]
+    with pytest.raises(ValueError, match="zona method 'hough'"):
+        detect(si.image, s, zona_method="hough")
 
 
 def test_fine_images_are_detected_at_working_resolution(plain_images):
