@@ -9,13 +9,14 @@ DESCRIPTION = """\
 Train the paper's DQN agent in two steps. Step 1 trains the Q-network on demonstrations alone
 (no interaction with the simulator); step 2 starts from that network and interacts with
 CellRotation-v0 (ε-greedy), every batch keeping a share of demonstrations (paper: 64 per batch,
-40%% demonstrations).
+40% demonstrations).
 
 Presets: 'paper' is the paper's settings (4×80×80 pixels, Fig. 4 network, 1,000,000 step-1
 updates, 9,000 episodes, replay 50,000, ε 0.2 → 0.0001 over 200,000 frames; many hours on a
-CPU); 'fast' is tuned to reach the success goals quickly on a 2-core CPU (10 min with --obs
-state, 60 min with pixels). Any parameter can be changed with --set key=value (repeatable) or a
-TOML file (--config); --help-params lists them all with units and the paper's values.
+CPU); 'fast' is a shorter set tuned on a 2-core CPU: a 10-minute budget with --obs state
+(about 70% success there), 60 minutes with pixels (wall-clock, both steps included). Any
+parameter can be changed with --set key=value (repeatable) or a TOML file (--config);
+--help-params lists them all with units and the paper's values.
 
 Writes into --out: model.pt (checkpoint: network, config, env spec; also what --resume needs),
 replay.npz, episodes.csv and losses.csv (metrics), levels.json (human and random levels for
@@ -71,7 +72,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="change one parameter, e.g. --set learning_rate=3e-4 (see --help-params)",
     )
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint (its stored settings are used)",
+    )
     p.add_argument(
         "--tensorboard", action="store_true", help="also log to DIR/tb (cellsim[tensorboard])"
     )

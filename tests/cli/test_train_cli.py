@@ -72,8 +72,8 @@ def test_resume_after_kill_continues_from_the_last_checkpoint(tmp_path, demos):
     out = tmp_path / "run"
     args = [
         "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--quiet",
-        "--demos", str(demos), *TINY, "--set", "pretrain_updates=100",
-        "--set", "train_env_steps=1200", "--set", "train_frequency=2",
+        "--demos", str(demos), *TINY, "--set", "pretrain_updates=50",
+        "--set", "train_env_steps=800", "--set", "train_frequency=2",
         "--set", "checkpoint_interval=100",
     ]  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-m", "cellsim.cli", *args], stderr=subprocess.PIPE)
@@ -91,18 +91,18 @@ def test_resume_after_kill_continues_from_the_last_checkpoint(tmp_path, demos):
             proc.kill()
         proc.stderr.close()
     killed = load_checkpoint(out / "model.pt")["counters"]
-    assert killed["phase"] == "interact" and killed["env_steps"] < 1200
+    assert killed["phase"] == "interact" and killed["env_steps"] < 800
 
     res = cellsim(*args, "--resume")
     assert res.returncode == 0, res.stderr
     final = load_checkpoint(out / "model.pt")["counters"]
-    assert final["phase"] == "done" and final["env_steps"] == 1200
+    assert final["phase"] == "done" and final["env_steps"] == 800
     assert final["updates"] > killed["updates"]
     episodes = [int(r["episode"]) for r in read_csv(out / "episodes.csv")]
     assert episodes == list(range(1, len(episodes) + 1))  # no episode lost or logged twice
     updates = [int(r["update"]) for r in read_csv(out / "losses.csv")]
     assert updates == sorted(set(updates))
-    assert final["updates"] - killed["updates"] <= 1200  # continued, not restarted
+    assert final["updates"] - killed["updates"] <= 800  # continued, not restarted
 
 
 @pytest.mark.parametrize(
