@@ -293,14 +293,16 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         },
         "state": {
             **_FAST_COMMON,
-            "stack": 1,
+            "stack": 4,  # the last 4 state vectors: whether the cell turns is visible
             "network": "mlp",
+            "learning_rate": 1e-3,
+            "margin_weight": 0.3,
             "pretrain_updates": 3000,
             "learning_starts": 1000,
             "epsilon_start": 0.05,
             "epsilon_end": 0.001,
             "epsilon_anneal_frames": 20_000,
-            "train_frequency": 2,
+            "train_frequency": 1,
             "target_update_interval": 500,
             "buffer_size": 100_000,
             "time_limit_min": 10.0,

@@ -61,7 +61,7 @@ def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
     assert load_checkpoint(out / "model.pt")["counters"]["phase"] == "done"
     assert read_csv(out / "episodes.csv")
     policy = make_policy(str(out / "model.pt"))
-    assert (policy.obs_mode, policy.stack) == ("state", 1)
+    assert (policy.obs_mode, policy.stack) == ("state", 4)  # the fast state preset stacks 4
     fig = tmp_path / "fig.png"
     assert main(["plot", str(out), str(out), "--out", str(fig), "--window", "2"]) == 0
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

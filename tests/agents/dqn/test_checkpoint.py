@@ -13,7 +13,7 @@ from cellsim.errors import CellsimError
 
 def _save(path, obs_mode="state"):
     cfg = preset("fast", obs_mode).replace(hidden_sizes=(16, 16))
-    shape = (12,) if obs_mode == "state" else (4, 80, 80)
+    shape = (cfg.stack, 12) if obs_mode == "state" else (4, 80, 80)
     torch.manual_seed(0)
     net = make_network(cfg.network, shape, 5, hidden_sizes=cfg.hidden_sizes)
     save_checkpoint(
@@ -27,6 +27,10 @@ def _save(path, obs_mode="state"):
         },
     )  # fmt: skip
     return net, shape
+
+
+def cfg_stack(obs_mode):
+    return preset("fast", obs_mode).stack
 
 
 @pytest.mark.parametrize("obs_mode", ["state", "pixels"])
@@ -43,7 +47,7 @@ def test_round_trip_gives_the_same_greedy_policy(tmp_path, obs_mode):
     for source in (path, path.read_bytes()):
         policy = load_policy(source, threads=None)
         assert isinstance(policy, Policy)  # the agents.policies protocol
-        assert policy.obs_mode == obs_mode and policy.stack == (1 if obs_mode == "state" else 4)
+        assert policy.obs_mode == obs_mode and policy.stack == cfg_stack(obs_mode)
         got = np.array([policy.act(o, None) for o in obs])
         np.testing.assert_array_equal(got, expected)
     assert load_checkpoint(path)["counters"]["updates"] == 3

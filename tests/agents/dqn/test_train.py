@@ -83,7 +83,7 @@ def test_run_directory_contents_and_counters(tmp_path, expert_demos):
     episodes = read_csv(tmp_path / "run" / "episodes.csv")
     assert [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))
     assert sum(int(r["steps"]) for r in episodes) <= 400
-    assert ckpt["env_spec"]["obs_mode"] == "state" and ckpt["env_spec"]["stack"] == 1
+    assert ckpt["env_spec"]["obs_mode"] == "state" and ckpt["env_spec"]["stack"] == 4
     levels = json.loads((tmp_path / "run" / "levels.json").read_text())
     assert levels["human"]["success"] == 1.0  # the expert's demonstrations
     assert np.isfinite(levels["random"]["return"])
