@@ -33,7 +33,7 @@ def tiny_checkpoint(path):
     from agents.dqn.config import preset
     from agents.dqn.networks import make_network
 
-    cfg = preset("fast", "state").replace(hidden_sizes=(16, 16))
+    cfg = preset("fast", "state").replace(hidden_sizes=(16, 16), stack=1)
     torch.manual_seed(0)
     net = make_network(cfg.network, (12,), 5, hidden_sizes=cfg.hidden_sizes)
     save_checkpoint(
