@@ -89,9 +89,11 @@ def load_checkpoint(source: str | os.PathLike[str] | bytes) -> dict[str, Any]:
     try:
         data = torch.load(fh, map_location="cpu", weights_only=True)
     except Exception as exc:  # the unpickler raises many types on garbage
-        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        # torch's own message for a garbage file is a paragraph about `weights_only`; the
+        # exception type says enough.
         raise CellsimError(
-            f"{name} is not a readable checkpoint (corrupt or truncated?): {first}"
+            f"{name} is not a readable checkpoint (corrupt, truncated or not written by"
+            f" cellsim train): {type(exc).__name__}"
         ) from None
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
