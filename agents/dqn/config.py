@@ -297,11 +297,14 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "network": "mlp",
             "learning_rate": 1e-3,
             "margin_weight": 0.3,
+            "n_step": 5,  # credit for the slow rotation reward reaches the press that allowed it
             "pretrain_updates": 3000,
             "learning_starts": 1000,
-            "epsilon_start": 0.05,
-            "epsilon_end": 0.001,
-            "epsilon_anneal_frames": 20_000,
+            # keep exploring "press deeper" while a stroke does not turn the cell
+            "epsilon_start": 0.1,
+            "epsilon_end": 0.01,
+            "epsilon_anneal_frames": 100_000,
+            "demo_fraction": 0.2,  # less pull towards the expert's just-past-threshold depth
             "train_frequency": 1,
             "target_update_interval": 500,
             "buffer_size": 100_000,

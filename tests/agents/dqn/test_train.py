@@ -36,6 +36,10 @@ def tiny(**kw):
 def test_learns_to_rotate_far_better_than_random(tmp_path, expert_demos):
     cfg = preset("fast", "state").replace(
         hidden_sizes=(128, 128),
+        # the 10-minute preset explores for 100,000 frames; this 3,000-step check needs less
+        epsilon_start=0.05,
+        epsilon_end=0.001,
+        epsilon_anneal_frames=2000,
         pretrain_updates=2500,
         train_env_steps=3000,
         time_limit_min=0.0,
