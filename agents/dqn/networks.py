@@ -31,7 +31,22 @@ def _conv_out(module: nn.Module, obs_shape: Sequence[int]) -> int:
         return int(module(torch.zeros(1, *obs_shape)).numel())
 
 
-class PaperQNetwork(nn.Module):
+class _FrameQNetwork(nn.Module):
+    """Common part of the CNNs: a 512-unit head on ``self.features`` and the uint8 scaling."""
+
+    features: nn.Sequential
+
+    def _add_head(self, obs_shape: Sequence[int], n_actions: int) -> None:
+        n_features = _conv_out(self.features, obs_shape)
+        self.head = nn.Sequential(nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
+        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
+        return self.head(self.features(x))
+
+
+class PaperQNetwork(_FrameQNetwork):
     """The Q-network of the paper's Fig. 4 (the classic 80×80×4 DQN).
 
     conv 8×8 stride 4, 32 channels → max-pool 2×2 → conv 4×4 stride 2, 64 → conv 3×3 stride 1,
@@ -61,16 +76,10 @@ class PaperQNetwork(nn.Module):
             nn.ReLU(),
             nn.Flatten(),
         )
-        n_features = _conv_out(self.features, obs_shape)
-        self.head = nn.Sequential(nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions))
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
-        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
-        return self.head(self.features(x))
+        self._add_head(obs_shape, n_actions)
 
 
-class NatureQNetwork(nn.Module):
+class NatureQNetwork(_FrameQNetwork):
     """The Nature-DQN CNN (Mnih et al. 2015) on the stacked frames.
 
     conv 8×8 stride 4, 32 → conv 4×4 stride 2, 64 → conv 3×3 stride 1, 64 → 512 → actions, ReLU
@@ -95,13 +104,7 @@ class NatureQNetwork(nn.Module):
             nn.ReLU(),
             nn.Flatten(),
         )
-        n_features = _conv_out(self.features, obs_shape)
-        self.head = nn.Sequential(nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions))
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
-        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
-        return self.head(self.features(x))
+        self._add_head(obs_shape, n_actions)
 
 
 class MLPQNetwork(nn.Module):
