@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from cellsim import mechanics
+from cellsim.params import PAPER_RANGES, SimParams
 from cellsim.task import FIELD_OF_VIEW_UM, MAX_EPISODE_STEPS, SUCCESS_TOLERANCE_DEG
 from cellsim.world import ELLIPSE_VERTICES, UM_TO_M, World
 
@@ -62,6 +63,7 @@ __all__ = [
     "ExpertPolicy",
     "NaivePolicy",
     "NoisyExpertPolicy",
+    "ProbingExpertPolicy",
     "StrokeController",
 ]
 
@@ -74,6 +76,25 @@ DEFAULT_DEPTH_MARGIN_UM = 0.05
 NAIVE_DEPTH_UM = 8.0
 """Fixed indentation of the naive baseline [µm]: deeper than the largest rotation threshold of the
 paper's parameter ranges (≈ 6.2 µm at twelve o'clock), so it always turns the cell."""
+
+PROBE_BELIEF: dict[str, float] = {
+    "youngs_modulus_pa": PAPER_RANGES["youngs_modulus_pa"][1],
+    "mu_holding": PAPER_RANGES["mu_holding"][0],
+    "mu_injection": PAPER_RANGES["mu_injection"][0],
+    "holding_pressure_pa": PAPER_RANGES["holding_pressure_pa"][0],
+}
+"""What the probing expert assumes of the mechanics it cannot see: the corner of the paper's
+ranges with the smallest rotation threshold (stiffest cell, least friction, weakest suction), so
+that it starts below every cell's threshold and probes upwards."""
+
+PROBE_STEP_UM = 1.0
+"""How much deeper the probing expert indents after a slide that did not turn the cell [µm]."""
+
+PROBE_TURN_RAD = 1e-4
+"""A slide that turns the cell by less than this [rad] counts as not turning it."""
+
+PROBE_MAX_UM = 15.0
+"""The probing expert adds at most this much depth to its belief [µm]."""
 
 FOV_MARGIN_UM = 0.5
 """Distance the tip keeps from the left edge of the field of view [µm]."""
@@ -128,21 +149,27 @@ def _world_and_budget(env: Any) -> tuple[World, int]:
 
 
 class _Episode:
-    """Constants of one episode's world, computed once (pure floats)."""
+    """Constants of one episode's world, computed once (pure floats).
 
-    def __init__(self, world: World) -> None:
+    The geometry (cell axes, pipette shape, holding pipette) is the world's, as seen under the
+    microscope; the mechanics (E, ν, μ_H, μ_I, P_H) are ``mechanics``' when given (a belief),
+    else the world's true ones.
+    """
+
+    def __init__(self, world: World, mechanics_params: SimParams | None = None) -> None:
         p = world.params
+        m = p if mechanics_params is None else mechanics_params
         self.a = p.cell.semi_major_um
         self.b = p.cell.semi_minor_um
         self.thick = p.pipettes.injection_outer_diameter_um
         self.bevel = self.thick / math.tan(2.0 * p.pipettes.half_apex_rad)
-        self.mu_h = float(p.contact.mu_holding)
-        self.mu_i = float(p.contact.mu_injection)
-        self.f_h = float(p.holding_force_n)
-        nu = p.cell.poisson_ratio
+        self.mu_h = float(m.contact.mu_holding)
+        self.mu_i = float(m.contact.mu_injection)
+        self.f_h = float(m.holding_force_n)
+        nu = m.cell.poisson_ratio
         # Eq. 1 per unit depth², expressed in N/µm², and cos β of Eq. 2.
         stiff_m = (2.0 / math.pi) * math.tan(p.pipettes.half_apex_rad)
-        stiff_m *= p.cell.youngs_modulus_pa / (1.0 - nu * nu)
+        stiff_m *= m.cell.youngs_modulus_pa / (1.0 - nu * nu)
         self.stiffness_n_per_um2 = stiff_m * UM_TO_M * UM_TO_M
         self.cos_beta = 1.0 / math.sqrt(1.0 + self.mu_i * self.mu_i)
         _, hy0, hx1, hy1 = world.holding_rect_um
@@ -250,14 +277,18 @@ class StrokeController:
         depth_margin_um: float = DEFAULT_DEPTH_MARGIN_UM,
         fixed_depth_um: float | None = None,
         choose_side: bool = True,
+        probe_step_um: float | None = None,
     ) -> None:
         if not math.isfinite(depth_margin_um) or depth_margin_um < 0.0:
             raise ValueError(f"depth_margin_um = {depth_margin_um!r} must be ≥ 0")
         if fixed_depth_um is not None and not fixed_depth_um > 0.0:
             raise ValueError(f"fixed_depth_um = {fixed_depth_um!r} must be > 0")
         self.depth_margin_um = float(depth_margin_um)
+        if probe_step_um is not None and not 0.0 < probe_step_um <= 5.0:
+            raise ValueError(f"probe_step_um = {probe_step_um!r} must be in (0, 5] µm")
         self.fixed_depth_um = fixed_depth_um
         self.choose_side = bool(choose_side)
+        self.probe_step_um = probe_step_um
         self.extra_depth_um = 0.0
         self.reset()
 
@@ -266,6 +297,8 @@ class StrokeController:
         self._world: World | None = None
         self.plan: _Plan | None = None
         self.mode = "stroke"
+        self.probe_depth_um = 0.0  # depth added by probing in this episode [µm]
+        self._slide_from_rad: float | None = None  # polar angle before the last flat slide
 
     # ------------------------------------------------------------------ geometry
     def _geometry(self, world: World, side: int) -> tuple[_Geometry, float, float]:
@@ -297,7 +330,7 @@ class StrokeController:
     def _target_depth(self, threshold_um: float) -> float:
         if self.fixed_depth_um is not None:
             return self.fixed_depth_um + self.extra_depth_um
-        return threshold_um + self.depth_margin_um + self.extra_depth_um
+        return threshold_um + self.depth_margin_um + self.extra_depth_um + self.probe_depth_um
 
     def _corner(self, tip_x: float, tip_y: float, side: int) -> tuple[float, float]:
         """The pipette corner that pokes the cell on this side: the tip, or the bevel's top."""
@@ -313,7 +346,10 @@ class StrokeController:
     # ------------------------------------------------------------------ planning
     def _plan(self, world: World, budget_steps: int) -> None:
         self._world = world
-        self._ep = _Episode(world)
+        belief = None
+        if self.probe_step_um is not None:
+            belief = world.params.replace(**PROBE_BELIEF)
+        self._ep = _Episode(world, belief)
         self.mode = "stroke"
         polar = world.polar_angle_rad
         if not self.choose_side:
@@ -381,6 +417,15 @@ class StrokeController:
         """
         if world is not self._world or self.plan is None:
             self._plan(world, budget_steps)
+            self.probe_depth_um = 0.0
+            self._slide_from_rad = None
+        if self._slide_from_rad is not None:
+            # Probing: the last flat slide did not turn the cell, so the indentation is below
+            # this cell's threshold: press deeper for the rest of the episode.
+            turned = abs(mechanics.wrap_angle(world.polar_angle_rad - self._slide_from_rad))
+            if turned < PROBE_TURN_RAD and self.probe_depth_um < PROBE_MAX_UM:
+                self.probe_depth_um += self.probe_step_um
+            self._slide_from_rad = None
         plan = self.plan
         side = plan.side
         toward, away = (DOWN, UP) if side == TOP else (UP, DOWN)
@@ -410,6 +455,8 @@ class StrokeController:
                     return toward
                 if geo.depth_um >= target + 1.0:
                     return away
+                if self.probe_step_um is not None and geo.covered:
+                    self._slide_from_rad = world.polar_angle_rad
                 return plan.slide
             self.mode = "place"
         # "place": lift clear of the cell, move to the next stroke's start, then press (stroke).
@@ -448,9 +495,14 @@ class StrokeController:
         d_away, a_away = ep.point_depth(cx, cy + side, theta)
         need_left = self._target_depth(ep.threshold_um(a_left)) + CORNER_MARGIN_UM
         need_away = self._target_depth(ep.threshold_um(a_away)) + CORNER_MARGIN_UM
+        probing = self.probe_step_um is not None
         if need_left <= d_left < need_left + 1.0:
+            if probing:
+                self._slide_from_rad = world.polar_angle_rad
             return LEFT
         if d_away >= need_away and d_away > 0.0:
+            if probing:
+                self._slide_from_rad = world.polar_angle_rad
             return away
         return LEFT
 
@@ -491,6 +543,39 @@ class ExpertPolicy:
 
     def act(self, obs: np.ndarray, env: Any) -> int:
         """The next action; ``obs`` is ignored, the state is read from ``env.unwrapped.world``."""
+        return self._ctl.action(*_world_and_budget(env))
+
+
+class ProbingExpertPolicy:
+    """The expert without the hidden mechanics: it finds each cell's threshold by feel.
+
+    It sees what the microscope shows (the cell's outline and orientation, the pipettes, the
+    polar body) but not E, μ_H, μ_I or P_H. It plans and indents as the expert would for the
+    cell of the paper's ranges with the smallest rotation threshold (:data:`PROBE_BELIEF`), and
+    whenever a slide with the pipette's flat edge on the cell leaves the polar body where it
+    was, it indents :data:`PROBE_STEP_UM` deeper for the rest of the episode. Its decisions
+    depend only on what a stack of observations shows, so unlike the expert's they can be
+    imitated by an agent that does not see the mechanics either.
+
+    Parameters
+    ----------
+    probe_step_um : float, default 1.0
+        Extra indentation after a slide that did not turn the cell [µm], in (0, 5].
+    """
+
+    name = "probing-expert"
+    obs_mode = "state"
+    stack = 1
+
+    def __init__(self, probe_step_um: float = PROBE_STEP_UM) -> None:
+        self._ctl = StrokeController(choose_side=True, probe_step_um=float(probe_step_um))
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start an episode (the belief about the mechanics starts afresh)."""
+        self._ctl.reset()
+
+    def act(self, obs: np.ndarray, env: Any) -> int:
+        """The next action; ``obs`` is ignored, the geometry is read from the world."""
         return self._ctl.action(*_world_and_budget(env))
 
 

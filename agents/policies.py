@@ -17,7 +17,7 @@ from cellsim.errors import CellsimError
 
 __all__ = ["POLICY_NAMES", "Policy", "RandomPolicy", "make_policy"]
 
-POLICY_NAMES: tuple[str, ...] = ("expert", "noisy-expert", "naive", "random")
+POLICY_NAMES: tuple[str, ...] = ("expert", "probing-expert", "noisy-expert", "naive", "random")
 """Built-in policies accepted by :func:`make_policy` (besides ``PATH.pt`` checkpoints)."""
 
 
@@ -87,10 +87,11 @@ def make_policy(spec: str, **options: Any) -> Policy:
     CellsimError
         For an unknown name, a bad option, or a missing or unloadable checkpoint (one line).
     """
-    from agents.expert import ExpertPolicy, NaivePolicy, NoisyExpertPolicy
+    from agents.expert import ExpertPolicy, NaivePolicy, NoisyExpertPolicy, ProbingExpertPolicy
 
     builders: dict[str, Any] = {
         "expert": ExpertPolicy,
+        "probing-expert": ProbingExpertPolicy,
         "noisy-expert": NoisyExpertPolicy,
         "naive": NaivePolicy,
         "random": RandomPolicy,

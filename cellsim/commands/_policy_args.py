@@ -9,8 +9,10 @@ from pathlib import Path
 from typing import Any
 
 POLICY_HELP = (
-    "expert (scripted, reads the true state), noisy-expert (the expert with human-like "
-    "imperfections), naive (push hard and slide), random, or a trained DQN checkpoint PATH.pt"
+    "expert (scripted, reads the true state and mechanics), probing-expert (the expert "
+    "without the mechanics: finds each cell's threshold by pressing deeper until it turns), "
+    "noisy-expert (the expert with human-like imperfections), naive (push hard and slide), "
+    "random, or a trained DQN checkpoint PATH.pt"
 )
 
 

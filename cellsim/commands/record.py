@@ -19,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output file, .gif or .mp4")
     p.add_argument(
         "--policy", default="random",
-        help="random, expert, noisy-expert, naive or a DQN checkpoint PATH.pt",
+        help="random, expert, probing-expert, noisy-expert, naive or a DQN checkpoint PATH.pt",
     )  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second of the file")

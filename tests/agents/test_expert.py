@@ -7,7 +7,14 @@ import pytest
 
 import cellsim
 from agents.evaluate import episode_seeds, evaluate, policy_rng, run_episode
-from agents.expert import NAIVE_DEPTH_UM, ExpertPolicy, NaivePolicy, NoisyExpertPolicy
+from agents.expert import (
+    NAIVE_DEPTH_UM,
+    PROBE_BELIEF,
+    ExpertPolicy,
+    NaivePolicy,
+    NoisyExpertPolicy,
+    ProbingExpertPolicy,
+)
 from agents.policies import RandomPolicy, make_policy
 from cellsim import mechanics
 from cellsim.errors import CellsimError
@@ -109,10 +116,73 @@ def test_noisy_expert_imperfections_are_seeded_and_tunable():
         NoisyExpertPolicy(action_noise=1.5)
 
 
+# The corners of the paper's ranges with the smallest and the largest rotation threshold.
+_EASY = dict(PROBE_BELIEF)
+_HARD = {
+    "youngs_modulus_pa": 8000.0,
+    "mu_holding": 0.065,
+    "mu_injection": 0.2,
+    "holding_pressure_pa": 5000.0,
+}
+
+
+def _actions_and_turns(policy, params, seed=7):
+    options = {"polar_angle_deg": -100.0, "pipette_tip_um": (150.0, 40.0), "params": params}
+    steps = _trace(policy, seed, options)
+    return steps, [abs(info["rotated_deg"]) > 0.0 for info, _ in steps]
+
+
+def test_probing_expert_acts_alike_until_it_feels_the_mechanics():
+    # Same scene, mechanics at the two extreme corners: a policy that does not read E, μ, P
+    # must act identically until the cells respond differently (one turns, one does not).
+    easy, easy_turns = _actions_and_turns(ProbingExpertPolicy(), _EASY)
+    hard, hard_turns = _actions_and_turns(ProbingExpertPolicy(), _HARD)
+    assert easy[-1][0]["is_success"] and hard[-1][0]["is_success"]
+    pairs = zip(easy_turns, hard_turns, strict=False)
+    first_diff = next(i for i, (a, b) in enumerate(pairs) if a != b)
+    tips_easy = [info["pipette_tip_um"] for info, _ in easy[: first_diff + 1]]
+    tips_hard = [info["pipette_tip_um"] for info, _ in hard[: first_diff + 1]]
+    assert tips_easy == tips_hard
+    assert first_diff > 20  # it travelled and pressed before the cells told them apart
+    # The privileged expert, by contrast, picks its working height from the mechanics.
+    e_easy, _ = _actions_and_turns(ExpertPolicy(), _EASY)
+    e_hard, _ = _actions_and_turns(ExpertPolicy(), _HARD)
+    n = min(len(e_easy), len(e_hard), first_diff)
+    assert [i["pipette_tip_um"] for i, _ in e_easy[:n]] != [
+        i["pipette_tip_um"] for i, _ in e_hard[:n]
+    ]
+
+
+def test_probing_expert_presses_deeper_on_a_stiff_threshold():
+    policy = ProbingExpertPolicy()
+    hard, hard_turns = _actions_and_turns(policy, _HARD)
+    assert policy._ctl.probe_depth_um >= 1.0
+    easy_policy = ProbingExpertPolicy()
+    _actions_and_turns(easy_policy, _EASY)
+    assert easy_policy._ctl.probe_depth_um < policy._ctl.probe_depth_um
+    # Every turning step is at or above the hard cell's threshold force (Eq. 4).
+    turning = [info for (info, _), t in zip(hard, hard_turns, strict=True) if t]
+    assert len(turning) > 50
+    assert min(info["force_n"] / info["min_force_n"] for info in turning) >= 1.0
+    with pytest.raises(ValueError, match="probe_step_um"):
+        ProbingExpertPolicy(probe_step_um=0.0)
+
+
+@pytest.mark.slow
+def test_probing_expert_succeeds_without_knowing_the_mechanics(expert_report):
+    probing = evaluate("probing-expert", episodes=100, seed=2024).summary()
+    expert = expert_report.summary()
+    assert probing["success_rate"] >= 0.97
+    assert probing["out_of_sight_rate"] == 0.0
+    # Finding the threshold by feel costs some force over the all-knowing expert, not much.
+    assert expert["mean_total_force_n"] < probing["mean_total_force_n"]
+    assert probing["mean_total_force_n"] < 1.5 * expert["mean_total_force_n"]
+
+
 def test_make_policy_names_and_errors(tmp_path):
     assert isinstance(make_policy("random"), RandomPolicy)
     assert make_policy("noisy-expert", hesitation=0.2).hesitation == 0.2
-    for spec in ("expert", "noisy-expert", "naive", "random"):
+    for spec in ("expert", "probing-expert", "noisy-expert", "naive", "random"):
         pol = make_policy(spec)
         assert pol.name == spec and pol.obs_mode in ("pixels", "state") and pol.stack >= 1
     with pytest.raises(CellsimError, match="unknown policy 'clever'"):
