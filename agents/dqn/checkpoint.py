@@ -146,6 +146,10 @@ class DQNPolicy:
     threads : int or None, default 1
         ``torch.set_num_threads`` applied when the policy is built (one observation at a time
         is fastest on one thread); None leaves torch's setting alone.
+    epsilon : float, default 0.0
+        Probability of a uniformly random action at each step (ε-greedy evaluation, as the
+        Nature DQN was evaluated with ε = 0.05); 0 is the greedy policy. The random actions are
+        drawn from the generator given to :meth:`reset`, so an evaluation stays reproducible.
     """
 
     def __init__(
@@ -155,16 +159,22 @@ class DQNPolicy:
         stack: int,
         name: str = "dqn",
         threads: int | None = 1,
+        epsilon: float = 0.0,
     ) -> None:
+        if not 0.0 <= float(epsilon) <= 1.0:
+            raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
         self.net = net.eval()
         self.obs_mode = obs_mode
         self.stack = int(stack)
         self.name = name
+        self.epsilon = float(epsilon)
+        self._rng = np.random.default_rng(0)
         if threads is not None:
             torch.set_num_threads(int(threads))
 
     def reset(self, rng: np.random.Generator) -> None:
-        """Start an episode (the greedy policy keeps no state)."""
+        """Start an episode; ``rng`` draws the ε-greedy random actions."""
+        self._rng = rng
 
     @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -172,12 +182,16 @@ class DQNPolicy:
         return self.net(torch.as_tensor(np.asarray(obs)).unsqueeze(0))[0].numpy()
 
     def act(self, obs: np.ndarray, env: Any = None) -> int:
-        """The action with the highest Q-value (``env`` is not used)."""
+        """The action with the highest Q-value, or with probability ε a random one."""
+        if self.epsilon > 0.0 and self._rng.random() < self.epsilon:
+            return int(self._rng.integers(5))
         return int(np.argmax(self.q_values(obs)))
 
 
 def load_policy(
-    path_or_bytes: str | os.PathLike[str] | bytes, threads: int | None = 1
+    path_or_bytes: str | os.PathLike[str] | bytes,
+    threads: int | None = 1,
+    epsilon: float = 0.0,
 ) -> DQNPolicy:
     """Load the greedy policy of a DQN checkpoint.
 
@@ -187,6 +201,8 @@ def load_policy(
         ``model.pt`` or its content (Ray ships checkpoints as bytes).
     threads : int or None, default 1
         See :class:`DQNPolicy`.
+    epsilon : float, default 0.0
+        ε-greedy evaluation (see :class:`DQNPolicy`); 0 is greedy.
 
     Returns
     -------
@@ -198,11 +214,13 @@ def load_policy(
     CellsimError
         For a missing, corrupt or mismatched checkpoint.
     """
+    if not 0.0 <= float(epsilon) <= 1.0:
+        raise CellsimError(f"epsilon = {epsilon!r} must be in [0, 1]")
     ckpt = load_checkpoint(path_or_bytes)
     net = build_network(ckpt)
     spec = ckpt["env_spec"]
     name = "dqn" if isinstance(path_or_bytes, bytes) else f"dqn:{Path(path_or_bytes).name}"
     try:
-        return DQNPolicy(net, str(spec["obs_mode"]), int(spec["stack"]), name, threads)
+        return DQNPolicy(net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon)
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None

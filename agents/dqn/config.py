@@ -74,7 +74,9 @@ class TrainConfig:
     prior_step1: bool = _f(True, "step 1: pretrain on the demonstrations alone")
     prior_step2: bool = _f(True, "step 2: keep a share of demonstrations in every batch")
     demo_episodes: int = _f(200, "episodes recorded with demo_policy when --demos is not given")
-    demo_policy: str = _f("expert", "policy recording the demonstrations: expert or noisy-expert")
+    demo_policy: str = _f(
+        "expert", "policy recording the demonstrations: expert, probing-expert or noisy-expert"
+    )
     # --- step 1
     pretrain_updates: int = _f(1_000_000, "step 1 updates on the demonstrations (paper: 1e6)")
     # --- step 2 budget (the first limit reached ends training; 0 = no limit)
@@ -101,6 +103,12 @@ class TrainConfig:
     n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)")
     margin_weight: float = _f(0.0, "weight of the DQfD large-margin loss on demos; 0 = off")
     margin: float = _f(0.8, "margin of the large-margin loss")
+    lr_end_fraction: float = _f(
+        1.0, "learning rate at the end of step 2's budget, as a fraction (linear decay; 1 = off)"
+    )
+    # --- greedy evaluation during step 2 (keeps the best network as best.pt)
+    eval_interval_episodes: int = _f(0, "step 2 episodes between greedy evaluations; 0 = off")
+    eval_episodes: int = _f(30, "episodes of each greedy evaluation (fixed held-out seeds)")
     # --- run
     seed: int = _f(0, "seed of the run (network init, sampling, exploration, episodes)")
     torch_threads: int = _f(1, "CPU threads for torch (1 is fastest on a shared 2-core CPU)")
@@ -142,8 +150,11 @@ class TrainConfig:
             "learning_starts",
             "epsilon_anneal_frames",
             "random_level_episodes",
+            "eval_interval_episodes",
         ):
             need(getattr(self, name) >= 0, name, "must be ≥ 0")
+        need(self.eval_episodes >= 1, "eval_episodes", "must be ≥ 1")
+        need(0.0 < self.lr_end_fraction <= 1.0, "lr_end_fraction", "must be in (0, 1]")
         need(self.buffer_size >= 2, "buffer_size", "must be ≥ 2")
         for name in ("epsilon_start", "epsilon_end", "demo_fraction", "gamma"):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
@@ -153,7 +164,11 @@ class TrainConfig:
         for name in ("max_grad_norm", "margin_weight", "margin", "time_limit_min"):
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
-        need(self.demo_policy in ("expert", "noisy-expert"), "demo_policy", "expert|noisy-expert")
+        need(
+            self.demo_policy in ("expert", "probing-expert", "noisy-expert"),
+            "demo_policy",
+            "expected expert|probing-expert|noisy-expert",
+        )
         need(
             self.train_episodes > 0 or self.train_env_steps > 0 or self.time_limit_min > 0,
             "train_episodes",

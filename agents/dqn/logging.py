@@ -9,6 +9,10 @@ over the episode's steps of ``info["force_n"]`` and ``info["indentation_um"]``),
 ``td_loss``, ``margin_loss``, ``q_mean``, ``grad_norm`` (means over the interval), ``epsilon``,
 ``env_steps``, ``updates_per_s``, ``env_steps_per_s``, ``wall_s``.
 
+``DIR/evaluations.csv`` (when ``eval_interval_episodes`` > 0): one row per greedy evaluation
+on the held-out episodes — ``episode``, ``update``, ``success`` (rate), ``return`` (mean),
+``best`` (1 when this network became ``best.pt``), ``wall_s``.
+
 With TensorBoard (``pip install 'cellsim[tensorboard]'``) the same values go to ``DIR/tb`` under
 CleanRL-style names (``charts/episodic_return``, ``losses/td_loss``, ...). On ``--resume`` the
 rows written after the last checkpoint are dropped, so each episode appears once.
@@ -28,7 +32,7 @@ import numpy as np
 from cellsim.errors import require
 from cellsim.fileio import atomic_write_text
 
-__all__ = ["EPISODE_FIELDS", "LOSS_FIELDS", "MetricsLogger", "read_csv"]
+__all__ = ["EPISODE_FIELDS", "EVAL_FIELDS", "LOSS_FIELDS", "MetricsLogger", "read_csv"]
 
 EPISODE_FIELDS: tuple[str, ...] = (
     "episode",
@@ -61,6 +65,9 @@ LOSS_FIELDS: tuple[str, ...] = (
 )
 """Columns of ``losses.csv``."""
 
+EVAL_FIELDS: tuple[str, ...] = ("episode", "update", "success", "return", "best", "wall_s")
+"""Columns of ``evaluations.csv``."""
+
 _TB_EPISODE = {
     "return": "charts/episodic_return",
     "success": "charts/success",
@@ -79,6 +86,7 @@ _TB_LOSS = {
     "updates_per_s": "charts/updates_per_s",
     "env_steps_per_s": "charts/SPS",
 }
+_TB_EVAL = {"success": "eval/success", "return": "eval/mean_return"}
 
 
 def read_csv(path: str | Path) -> list[dict[str, str]]:
@@ -129,6 +137,7 @@ class MetricsLogger:
         for name, cols, key, keep in (
             ("episodes", EPISODE_FIELDS, "episode", resume_episodes),
             ("losses", LOSS_FIELDS, "update", resume_updates),
+            ("evaluations", EVAL_FIELDS, "episode", resume_episodes),
         ):
             path = self.dir / f"{name}.csv"
             if keep is None or not path.is_file():
@@ -163,6 +172,13 @@ class MetricsLogger:
         self._writers["losses"].writerow({k: _fmt(v) for k, v in row.items()})
         if self._tb is not None:
             for key, tag in _TB_LOSS.items():
+                self._tb.add_scalar(tag, float(row[key]), int(row["update"]))
+
+    def evaluation(self, row: Mapping[str, Any]) -> None:
+        """Log one greedy evaluation (keys: :data:`EVAL_FIELDS`)."""
+        self._writers["evaluations"].writerow({k: _fmt(v) for k, v in row.items()})
+        if self._tb is not None:
+            for key, tag in _TB_EVAL.items():
                 self._tb.add_scalar(tag, float(row[key]), int(row["update"]))
 
     def flush(self) -> None:

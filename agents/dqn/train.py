@@ -44,6 +44,7 @@ from agents.dqn.logging import MetricsLogger
 from agents.dqn.losses import dqn_loss
 from agents.dqn.networks import make_network
 from agents.dqn.schedules import EpsilonSchedule
+from agents.evaluate import episode_seeds
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path, atomic_write_text
 
@@ -51,6 +52,11 @@ __all__ = ["TrainResult", "demo_levels", "load_demo_arrays", "random_levels", "t
 
 SUCCESS_WINDOW = 100
 """Episodes in the running success rate of the progress bar (the paper averages per 100)."""
+
+EVAL_SEED_ROOT = 7_000_000
+"""In-training greedy evaluations play ``episode_seeds(EVAL_SEED_ROOT + seed, eval_episodes)``:
+the same held-out episodes every time, disjoint from training and from ``cellsim evaluate``'s
+usual small seeds."""
 
 
 @dataclass(frozen=True)
@@ -191,6 +197,7 @@ def train(
     say = log or (lambda _msg: None)
     out = Path(out_dir)
     ckpt_path = out / "model.pt"
+    best_path = out / "best.pt"
     replay_path = out / "replay.npz"
     ckpt: dict[str, Any] | None = None
     if resume:
@@ -261,7 +268,8 @@ def train(
     )
 
     counters = {"phase": "pretrain", "updates": 0, "pretrain_updates": 0, "env_steps": 0,
-                "episodes": 0, "wall_s": 0.0}  # fmt: skip
+                "episodes": 0, "wall_s": 0.0, "evals": 0, "best_success": -1.0,
+                "best_return": -math.inf, "best_episode": -1}  # fmt: skip
     if not cfg.prior_step1:
         counters["phase"] = "interact"
     if ckpt is not None:
@@ -313,6 +321,65 @@ def train(
     def wall() -> float:
         return wall0 + time.perf_counter() - start
 
+    def budget_fraction() -> float:
+        """How much of the step-2 budget is used: the largest of its set limits' fractions."""
+        used = [0.0]
+        if cfg.train_episodes:
+            used.append(counters["episodes"] / cfg.train_episodes)
+        if cfg.train_env_steps:
+            used.append(counters["env_steps"] / cfg.train_env_steps)
+        if cfg.time_limit_min > 0:
+            used.append(wall() / (60.0 * cfg.time_limit_min))
+        return min(1.0, max(used))
+
+    def network_checkpoint() -> dict[str, Any]:
+        return {
+            "config": cfg.to_dict(),
+            "env_spec": env_spec,
+            "network": online.state_dict(),
+            "counters": dict(counters),
+            "cellsim_version": cellsim.__version__,
+        }
+
+    eval_env = None
+    eval_seeds = episode_seeds(EVAL_SEED_ROOT + cfg.seed, cfg.eval_episodes)
+
+    def greedy_evaluation() -> None:
+        """Play the held-out episodes greedily; keep the best network so far as best.pt."""
+        nonlocal eval_env
+        t0 = time.perf_counter()
+        if eval_env is None:
+            eval_env = cellsim.make_env(**cfg.env_kwargs())
+        wins, total = 0, 0.0
+        for seed in eval_seeds:
+            o, _ = eval_env.reset(seed=seed)
+            while True:
+                with torch.inference_mode():
+                    a = int(online(torch.as_tensor(o).unsqueeze(0)).argmax())
+                o, r, term, trunc, inf = eval_env.step(a)
+                total += float(r)
+                if term or trunc:
+                    wins += bool(inf["is_success"])
+                    break
+        success, mean_return = wins / len(eval_seeds), total / len(eval_seeds)
+        counters["evals"] += 1
+        best = (counters["best_success"], counters["best_return"])
+        improved = (success, mean_return) > best
+        if improved:
+            counters.update(
+                best_success=success, best_return=mean_return, best_episode=counters["episodes"]
+            )
+            save_checkpoint(best_path, network_checkpoint())
+        logger.evaluation({
+            "episode": counters["episodes"],
+            "update": counters["updates"],
+            "success": success,
+            "return": mean_return,
+            "best": improved,
+            "wall_s": wall(),
+        })  # fmt: skip
+        timer.add("evaluate", t0)
+
     def save() -> None:
         t0 = time.perf_counter()
         counters["wall_s"] = wall()
@@ -344,6 +411,10 @@ def train(
         terms = dqn_loss(
             online, target, batch, cfg.double_dqn, cfg.huber_delta, cfg.margin_weight, cfg.margin
         )
+        if cfg.lr_end_fraction < 1.0 and counters["phase"] == "interact":
+            lr = cfg.learning_rate * (1.0 - (1.0 - cfg.lr_end_fraction) * budget_fraction())
+            for group in optimizer.param_groups:
+                group["lr"] = lr
         optimizer.zero_grad(set_to_none=True)
         terms.total.backward()
         if cfg.max_grad_norm > 0:
@@ -486,6 +557,12 @@ def train(
                     "wall_s": wall(),
                 })  # fmt: skip
                 ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
+                if (
+                    cfg.eval_interval_episodes
+                    and counters["episodes"] % cfg.eval_interval_episodes == 0
+                    and counters["env_steps"] > cfg.learning_starts
+                ):
+                    greedy_evaluation()
                 t0 = time.perf_counter()
                 obs = new_episode()
                 timer.add("env", t0)
@@ -515,6 +592,8 @@ def train(
         timer.totals["interact_updates"] = counters["updates"] - u_phase
     if bar is not None:
         bar.close()
+    if cfg.eval_interval_episodes and counters["phase"] == "interact":
+        greedy_evaluation()  # the final network competes too
     counters["phase"] = "done"
     save()
     logger.close()
@@ -539,7 +618,7 @@ def _summary(
     def rate(n: str, t: str) -> float | None:
         return totals[n] / totals[t] if totals.get(t) else None
 
-    sections = ("act", "env", "store", "sample", "update", "checkpoint")
+    sections = ("act", "env", "store", "sample", "update", "checkpoint", "evaluate")
     return {
         "format": CHECKPOINT_FORMAT,
         "variant": cfg.variant,

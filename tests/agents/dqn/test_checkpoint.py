@@ -96,3 +96,25 @@ def test_save_is_atomic(tmp_path, monkeypatch):
         _save(path)
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt"]
+
+
+def test_epsilon_greedy_evaluation_is_seeded_and_bounded(tmp_path):
+    path = tmp_path / "model.pt"
+    net, shape = _save(path)
+    obs = np.random.default_rng(1).normal(size=(400, *shape)).astype(np.float32)
+    with torch.no_grad():
+        greedy = net(torch.as_tensor(obs)).argmax(1).numpy()
+
+    def play(epsilon, seed):
+        policy = load_policy(path, threads=None, epsilon=epsilon)
+        policy.reset(np.random.default_rng(seed))
+        return np.array([policy.act(o) for o in obs])
+
+    np.testing.assert_array_equal(play(0.0, 5), greedy)
+    a, b = play(0.25, 5), play(0.25, 5)
+    np.testing.assert_array_equal(a, b)  # the random actions come from the episode's rng
+    off = np.mean(a != greedy)  # a random action differs from the greedy one 4 times in 5
+    assert 0.1 < off < 0.3
+    assert set(play(1.0, 6)) == {0, 1, 2, 3, 4}
+    with pytest.raises(CellsimError, match=r"^epsilon = 1.5 must be in \[0, 1\]$"):
+        load_policy(path, epsilon=1.5)

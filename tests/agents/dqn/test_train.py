@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+import cellsim
 from agents.dqn.checkpoint import load_checkpoint, load_policy
 from agents.dqn.config import preset
 from agents.dqn.logging import read_csv
@@ -103,3 +104,37 @@ def test_refusals(tmp_path, expert_demos):
         train(tiny(), tmp_path / "c", demos=expert_demos, resume=True)
     with pytest.raises(CellsimError, match=r"does not exist|not found"):
         train(tiny(), tmp_path / "d", demos=tmp_path / "missing.npz")
+
+
+def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos):
+    from agents.dqn.train import EVAL_SEED_ROOT
+    from agents.evaluate import episode_seeds, run_episode
+
+    cfg = tiny(eval_interval_episodes=1, eval_episodes=2, train_env_steps=1200, seed=3)
+    result = train(cfg, tmp_path / "run", demos=expert_demos)
+    rows = read_csv(tmp_path / "run" / "evaluations.csv")
+    # one evaluation per episode after the observation frames, and one at the end
+    assert len(rows) == result.summary["counters"]["evals"] >= 2
+    scores = [(float(r["success"]), float(r["return"])) for r in rows]
+    flagged = [i for i, r in enumerate(rows) if r["best"] == "1"]
+    assert flagged[0] == 0
+    assert all(scores[i] > max(scores[:i]) for i in flagged[1:])
+    best = max(scores)
+    # best.pt is that network: replaying the held-out episodes gives the same score
+    policy = load_policy(tmp_path / "run" / "best.pt", threads=None)
+    env = cellsim.make_env(**cfg.env_kwargs())
+    played = [run_episode(policy, env, s) for s in episode_seeds(EVAL_SEED_ROOT + 3, 2)]
+    assert np.mean([e.success for e in played]) == best[0]
+    assert np.mean([e.ret for e in played]) == pytest.approx(best[1], abs=1e-4)
+    counters = load_checkpoint(tmp_path / "run" / "best.pt")["counters"]
+    assert counters["best_success"] == best[0]
+
+
+def test_learning_rate_decays_linearly_over_the_budget(tmp_path, expert_demos):
+    cfg = tiny(lr_end_fraction=0.1, learning_rate=1e-3)
+    train(cfg, tmp_path / "run", demos=expert_demos)
+    lr = load_checkpoint(tmp_path / "run" / "model.pt")["optimizer"]["param_groups"][0]["lr"]
+    # last update at env step 400 of 400: lr = 1e-3 · (1 − 0.9 · 1)
+    assert lr == pytest.approx(1e-4, rel=0.02)
+    with pytest.raises(ValueError, match="lr_end_fraction"):
+        tiny(lr_end_fraction=0.0)
