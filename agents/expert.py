@@ -300,6 +300,10 @@ class StrokeController:
         self.probe_depth_um = 0.0  # depth added by probing in this episode [µm]
         self._slide_from_rad: float | None = None  # polar angle before the last flat slide
 
+    def skip_probe(self) -> None:
+        """The action last returned was not taken: do not judge the threshold by its outcome."""
+        self._slide_from_rad = None
+
     # ------------------------------------------------------------------ geometry
     def _geometry(self, world: World, side: int) -> tuple[_Geometry, float, float]:
         ep = self._ep
@@ -580,12 +584,15 @@ class ProbingExpertPolicy:
 
 
 class NoisyExpertPolicy:
-    """The expert with a human operator's imperfections, a stand-in for human demonstrations.
+    """An expert with a human operator's imperfections, a stand-in for human demonstrations.
 
     At every step, with probability ``hesitation`` the operator waits (action 0, stay); otherwise
     with probability ``action_noise`` presses a random one of the five keys; otherwise does what
-    the expert would. The operator indents ``over_indent_um`` deeper than the expert on average:
-    the extra depth of each episode is drawn uniformly from [0, 2·over_indent_um].
+    the underlying expert would. The operator indents ``over_indent_um`` deeper than that expert
+    on average: the extra depth of each episode is drawn uniformly from [0, 2·over_indent_um].
+    Like a person at the microscope, by default it does not know the cell's mechanics and finds
+    the threshold by feel (:class:`ProbingExpertPolicy`); ``probing=False`` gives it the
+    all-knowing :class:`ExpertPolicy`'s knowledge instead.
 
     Parameters
     ----------
@@ -595,6 +602,8 @@ class NoisyExpertPolicy:
         Mean extra indentation past the expert's [µm], ≥ 0.
     hesitation : float, default 0.05
         Probability of staying still, in [0, 1].
+    probing : bool, default True
+        Build on the probing expert (mechanics unknown) rather than the expert.
     """
 
     name = "noisy-expert"
@@ -602,7 +611,11 @@ class NoisyExpertPolicy:
     stack = 1
 
     def __init__(
-        self, action_noise: float = 0.05, over_indent_um: float = 1.0, hesitation: float = 0.05
+        self,
+        action_noise: float = 0.05,
+        over_indent_um: float = 1.0,
+        hesitation: float = 0.05,
+        probing: bool = True,
     ) -> None:
         for label, value in (("action_noise", action_noise), ("hesitation", hesitation)):
             if not 0.0 <= float(value) <= 1.0:
@@ -612,7 +625,9 @@ class NoisyExpertPolicy:
         self.action_noise = float(action_noise)
         self.over_indent_um = float(over_indent_um)
         self.hesitation = float(hesitation)
-        self._ctl = StrokeController(choose_side=True)
+        self.probing = bool(probing)
+        probe = PROBE_STEP_UM if self.probing else None
+        self._ctl = StrokeController(choose_side=True, probe_step_um=probe)
         self._rng = np.random.default_rng(0)
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -626,10 +641,14 @@ class NoisyExpertPolicy:
         action = self._ctl.action(*_world_and_budget(env))
         u = self._rng.random()
         if u < self.hesitation:
-            return STAY
-        if u < self.hesitation + self.action_noise:
-            return int(self._rng.integers(5))
-        return action
+            taken = STAY
+        elif u < self.hesitation + self.action_noise:
+            taken = int(self._rng.integers(5))
+        else:
+            return action
+        if taken != action:
+            self._ctl.skip_probe()  # the slide it would judge the cell by did not happen
+        return taken
 
 
 class NaivePolicy:

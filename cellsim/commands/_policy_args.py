@@ -11,7 +11,7 @@ from typing import Any
 POLICY_HELP = (
     "expert (scripted, reads the true state and mechanics), probing-expert (the expert "
     "without the mechanics: finds each cell's threshold by pressing deeper until it turns), "
-    "noisy-expert (the expert with human-like imperfections), naive (push hard and slide), "
+    "noisy-expert (the probing expert with human-like imperfections), naive (push hard and slide), "
     "random, or a trained DQN checkpoint PATH.pt"
 )
 

@@ -110,8 +110,9 @@ def test_noisy_expert_imperfections_are_seeded_and_tunable():
     b = run_episode(NoisyExpertPolicy(), env, seed)
     assert a == b
     perfect = run_episode(NoisyExpertPolicy(0.0, 0.0, 0.0), env, seed)
-    expert = run_episode(ExpertPolicy(), env, seed)
-    assert perfect == expert
+    assert perfect == run_episode(ProbingExpertPolicy(), env, seed)
+    knowing = run_episode(NoisyExpertPolicy(0.0, 0.0, 0.0, probing=False), env, seed)
+    assert knowing == run_episode(ExpertPolicy(), env, seed)
     with pytest.raises(ValueError, match="action_noise"):
         NoisyExpertPolicy(action_noise=1.5)
 
