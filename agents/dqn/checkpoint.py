@@ -122,6 +122,7 @@ def build_network(checkpoint: Mapping[str, Any], key: str = "network") -> nn.Mod
             tuple(spec["obs_shape"]),
             int(spec["n_actions"]),
             hidden_sizes=tuple(cfg.get("hidden_sizes", (256, 256))),
+            delta_scale=float(cfg.get("state_delta_scale", 0.0)),
         )
         net.load_state_dict(checkpoint[key])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:

@@ -67,6 +67,9 @@ class TrainConfig:
     stack: int = _f(4, "frames stacked per observation (paper: 4)")
     network: str = _f("paper", "Q-network: 'paper' (Fig. 4), 'nature' (Nature DQN) or 'mlp'")
     hidden_sizes: tuple[int, ...] = _f((256, 256), "hidden widths of the 'mlp' network")
+    state_delta_scale: float = _f(
+        0.0, "'mlp': also feed the differences of stacked state vectors times this; 0 = off"
+    )
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
@@ -161,7 +164,13 @@ class TrainConfig:
         for name in ("learning_rate", "huber_delta"):
             value = getattr(self, name)
             need(math.isfinite(value) and value > 0, name, "must be > 0")
-        for name in ("max_grad_norm", "margin_weight", "margin", "time_limit_min"):
+        for name in (
+            "max_grad_norm",
+            "margin_weight",
+            "margin",
+            "time_limit_min",
+            "state_delta_scale",
+        ):
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
         need(
@@ -286,6 +295,11 @@ _FAST_COMMON: dict[str, Any] = {
     "learning_rate": 5e-4,
     "train_episodes": 0,
     "random_level_episodes": 20,
+    # demonstrations from an operator who, like the agent, cannot see the mechanics: the
+    # expert's choices depend on E, μ, P, which no observation shows, and imitate badly
+    "demo_policy": "probing-expert",
+    # the network of the best greedy evaluation is kept (best.pt); the rate decays to 10%
+    "lr_end_fraction": 0.1,
 }
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
@@ -305,6 +319,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "target_update_interval": 500,
             "time_limit_min": 60.0,
             "checkpoint_interval": 2000,
+            "eval_interval_episodes": 50,
+            "eval_episodes": 20,
         },
         "state": {
             **_FAST_COMMON,
@@ -319,8 +335,13 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "epsilon_start": 0.1,
             "epsilon_end": 0.01,
             "epsilon_anneal_frames": 100_000,
-            "demo_fraction": 0.2,  # less pull towards the expert's just-past-threshold depth
-            "train_frequency": 1,
+            "demo_fraction": 0.2,  # less pull towards the demonstrations' just-past-threshold depth
+            # the update, not the env, is the cost: large batches every 8 env steps see 8× more
+            # episodes than one small batch per step in the same time (68% → 87% in 10 min)
+            "train_frequency": 8,
+            "batch_size": 512,
+            "eval_interval_episodes": 50,
+            "eval_episodes": 50,
             "target_update_interval": 500,
             "buffer_size": 100_000,
             "time_limit_min": 10.0,

@@ -118,14 +118,27 @@ class MLPQNetwork(nn.Module):
         Number of discrete actions.
     hidden_sizes : sequence of int, default (256, 256)
         Widths of the hidden layers, each followed by a ReLU.
+    delta_scale : float, default 0.0
+        If > 0 and the input is a stack ``(stack, D)``, the differences of consecutive stacked
+        vectors, times this factor, are fed too: a 1° turn of the polar body changes its cos/sin
+        by ≈ 0.017, too little next to the vectors themselves for the network to notice whether
+        the cell is turning; times 50 it is ≈ 0.9.
     """
 
     def __init__(
-        self, obs_shape: Sequence[int], n_actions: int, hidden_sizes: Sequence[int] = (256, 256)
+        self,
+        obs_shape: Sequence[int],
+        n_actions: int,
+        hidden_sizes: Sequence[int] = (256, 256),
+        delta_scale: float = 0.0,
     ) -> None:
         super().__init__()
-        layers: list[nn.Module] = [nn.Flatten()]
-        width = math.prod(int(s) for s in obs_shape)
+        shape = tuple(int(s) for s in obs_shape)
+        self.delta_scale = float(delta_scale) if len(shape) == 2 and shape[0] > 1 else 0.0
+        width = math.prod(shape)
+        if self.delta_scale > 0.0:
+            width += (shape[0] - 1) * shape[1]
+        layers: list[nn.Module] = [nn.Flatten()]  # (a no-op on flat input; keeps the keys)
         for h in hidden_sizes:
             layers += [nn.Linear(width, int(h)), nn.ReLU()]
             width = int(h)
@@ -134,14 +147,19 @@ class MLPQNetwork(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values ``(B, n_actions)`` of a float batch ``(B, *obs_shape)``."""
-        return self.net(obs.float())
+        x = obs.float()
+        flat = x.flatten(1)
+        if self.delta_scale > 0.0:
+            deltas = (x[:, 1:] - x[:, :-1]).flatten(1) * self.delta_scale
+            flat = torch.cat((flat, deltas), dim=1)
+        return self.net(flat)
 
 
 NETWORKS: dict[str, Callable[..., nn.Module]] = {
     "paper": lambda obs_shape, n_actions, **_: PaperQNetwork(obs_shape, n_actions),
     "nature": lambda obs_shape, n_actions, **_: NatureQNetwork(obs_shape, n_actions),
-    "mlp": lambda obs_shape, n_actions, hidden_sizes=(256, 256), **_: MLPQNetwork(
-        obs_shape, n_actions, hidden_sizes
+    "mlp": lambda obs_shape, n_actions, hidden_sizes=(256, 256), delta_scale=0.0, **_: MLPQNetwork(
+        obs_shape, n_actions, hidden_sizes, delta_scale
     ),
 }
 """Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN) and ``mlp`` (state)."""
@@ -151,7 +169,11 @@ PIXEL_NETWORKS = frozenset({"paper", "nature"})
 
 
 def make_network(
-    name: str, obs_shape: Sequence[int], n_actions: int, hidden_sizes: Sequence[int] = (256, 256)
+    name: str,
+    obs_shape: Sequence[int],
+    n_actions: int,
+    hidden_sizes: Sequence[int] = (256, 256),
+    delta_scale: float = 0.0,
 ) -> nn.Module:
     """Build a Q-network by name.
 
@@ -165,6 +187,9 @@ def make_network(
         Number of actions.
     hidden_sizes : sequence of int, default (256, 256)
         Hidden widths of the MLP (ignored by the CNNs).
+    delta_scale : float, default 0.0
+        The MLP's weight of the differences between stacked vectors (0: not fed; ignored by
+        the CNNs).
 
     Returns
     -------
@@ -184,4 +209,4 @@ def make_network(
             f"{tuple(obs_shape)}: use network = 'mlp' for obs_mode = 'state'"
         )
     shape = tuple(int(s) for s in obs_shape)
-    return NETWORKS[name](shape, int(n_actions), hidden_sizes=hidden_sizes)
+    return NETWORKS[name](shape, int(n_actions), hidden_sizes=hidden_sizes, delta_scale=delta_scale)

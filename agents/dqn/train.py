@@ -77,6 +77,12 @@ class TrainResult:
     checkpoint: Path
     summary: dict[str, Any]
 
+    @property
+    def policy_path(self) -> Path:
+        """The network to deploy: ``best.pt`` if the run kept one, else ``model.pt``."""
+        best = self.out_dir / "best.pt"
+        return best if best.is_file() else self.checkpoint
+
 
 # ---------------------------------------------------------------------- demonstrations
 def load_demo_arrays(path: str | Path) -> dict[str, np.ndarray]:
@@ -232,7 +238,13 @@ def train(
     obs_shape = tuple(env.observation_space.shape)
     n_actions = int(env.action_space.n)
     frame_shape = obs_shape[1:] if cfg.stack > 1 else obs_shape
-    online = make_network(cfg.network, obs_shape, n_actions, hidden_sizes=cfg.hidden_sizes)
+    online = make_network(
+        cfg.network,
+        obs_shape,
+        n_actions,
+        hidden_sizes=cfg.hidden_sizes,
+        delta_scale=cfg.state_delta_scale,
+    )
     target = copy.deepcopy(online).requires_grad_(False)
     # fused Adam: one kernel for all parameters (≈ 1/3 less time per MLP update on the CPU)
     optimizer = torch.optim.Adam(online.parameters(), lr=cfg.learning_rate, fused=True)

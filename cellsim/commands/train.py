@@ -19,9 +19,12 @@ parameter can be changed with --set key=value (repeatable) or a TOML file (--con
 --help-params lists them all with units and the paper's values.
 
 Writes into --out: model.pt (checkpoint: network, config, env spec; also what --resume needs),
-replay.npz, episodes.csv and losses.csv (metrics), levels.json (human and random levels for
+best.pt (the network of the best greedy evaluation on held-out episodes, when
+eval_interval_episodes > 0 as in the fast preset: the one to deploy), replay.npz, episodes.csv,
+losses.csv and evaluations.csv (metrics), levels.json (human and random levels for
 `cellsim plot`), config.json, summary.json, demos.npz (when recorded here), and tb/ with
---tensorboard. Without --demos, demonstrations are first recorded with the scripted expert."""
+--tensorboard. Without --demos, demonstrations are first recorded with the preset's
+demo_policy (fast: the probing expert, which like the agent does not see the mechanics)."""
 
 EPILOG = """\
 examples:
@@ -151,9 +154,15 @@ def run(args: argparse.Namespace) -> int:
         rate = s.get("last_100_success_rate")
         shown = "n/a" if rate is None else f"{rate:.0%}"
         print(f"checkpoint: {result.checkpoint}")
+        if result.policy_path != result.checkpoint:
+            c = s["counters"]
+            print(
+                f"best:       {result.policy_path} (greedy success {c['best_success']:.0%} on the "
+                f"held-out evaluation episodes, after training episode {c['best_episode']})"
+            )
         print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
         print(f"success rate over the last 100 training episodes: {shown}")
-        print(f"evaluate with: cellsim evaluate --policy {result.checkpoint} --episodes 1000")
+        print(f"evaluate with: cellsim evaluate --policy {result.policy_path} --episodes 1000")
     return 0
 
 
