@@ -10,7 +10,9 @@ and the paper's value. Presets:
   does not give the learning rate, discount or target-update period; the values here are the
   usual DQN ones and are marked as assumptions.
 * ``fast``: settings tuned to reach the success goals quickest on a 2-core CPU (n-step returns,
-  Double DQN, the DQfD margin loss, a shorter step 1, fewer updates per env step).
+  Double DQN, the DQfD margin loss, a shorter step 1, fewer and — for state observations —
+  larger updates per env step, demonstrations from the probing expert, a decaying learning rate
+  and the best greedy network kept as ``best.pt``).
 
 A configuration is built as preset → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).

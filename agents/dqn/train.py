@@ -294,6 +294,10 @@ def train(
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
             raise CellsimError(f"{ckpt_path} does not match this run: {exc}") from None
         counters.update(ckpt["counters"])
+        if best_path.is_file():  # best.pt may be newer than the last checkpoint: never lose it
+            kept = load_checkpoint(best_path)["counters"]
+            for key in ("best_success", "best_return", "best_episode"):
+                counters[key] = kept.get(key, counters[key])
         if counters["phase"] == "interact" and cfg.save_replay and replay_path.is_file():
             with np.load(replay_path, allow_pickle=False) as npz:
                 if int(npz["env_steps"]) == counters["env_steps"]:

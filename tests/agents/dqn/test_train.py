@@ -138,3 +138,30 @@ def test_learning_rate_decays_linearly_over_the_budget(tmp_path, expert_demos):
     assert lr == pytest.approx(1e-4, rel=0.02)
     with pytest.raises(ValueError, match="lr_end_fraction"):
         tiny(lr_end_fraction=0.0)
+
+
+def test_resume_never_replaces_a_newer_best_network_with_a_worse_one(tmp_path, expert_demos):
+    import torch
+
+    from agents.dqn.checkpoint import save_checkpoint
+
+    cfg = tiny(eval_interval_episodes=1, eval_episodes=2, train_env_steps=1200, seed=3)
+    train(cfg, tmp_path / "run", demos=expert_demos)
+    kept = load_checkpoint(tmp_path / "run" / "best.pt")["counters"]
+    before = (kept["best_success"], kept["best_return"])
+    # As if killed after best.pt was written but before the checkpoint recorded it: the
+    # checkpoint knows of no evaluation yet and has budget left.
+    ckpt = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    ckpt["counters"].update(phase="interact", best_success=-1.0, best_return=-1e9)
+    resumed_at = ckpt["counters"]["episodes"]
+    ckpt["config"]["train_env_steps"] = ckpt["counters"]["env_steps"] + 1500
+    save_checkpoint(tmp_path / "run" / "model.pt", {k: v for k, v in ckpt.items() if k != "format"})
+    train(cfg, tmp_path / "run", demos=expert_demos, resume=True)
+    rows = read_csv(tmp_path / "run" / "evaluations.csv")
+    later = [r for r in rows if int(r["episode"]) > resumed_at]
+    assert later
+    for r in later:  # a network became best.pt only by beating the one kept before the kill
+        if r["best"] == "1":
+            assert (float(r["success"]), float(r["return"])) > before
+    kept = load_checkpoint(tmp_path / "run" / "best.pt")["counters"]
+    assert (kept["best_success"], kept["best_return"]) >= before
