@@ -614,6 +614,8 @@ def train(
     save()
     logger.close()
     env.close()
+    if eval_env is not None:
+        eval_env.close()
 
     summary = _summary(cfg, counters, timer.totals, recent, stopped_by_time)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
@@ -640,7 +642,11 @@ def _summary(
         "variant": cfg.variant,
         "obs_mode": cfg.obs_mode,
         "seed": cfg.seed,
-        "counters": dict(counters),
+        # JSON has no infinity: a run without evaluations reports best_return as null
+        "counters": {
+            k: None if isinstance(v, float) and not math.isfinite(v) else v
+            for k, v in counters.items()
+        },
         "stopped_by_time_limit": stopped_by_time,
         "pretrain_updates_per_s": rate("pretrain_count", "pretrain_wall"),
         "interact_env_steps_per_s": rate("interact_steps", "interact_wall"),

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from agents.dqn.checkpoint import load_checkpoint
@@ -23,6 +24,7 @@ TINY = [
     "--set", "random_level_episodes=2",
     "--set", "time_limit_min=0",
     "--set", "buffer_size=5000",
+    "--set", "eval_episodes=3",
 ]  # fmt: skip
 
 
@@ -57,8 +59,13 @@ def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     assert summary["counters"]["env_steps"] == 1000
-    assert (out / "demos.npz").is_file()  # recorded with the expert because --demos was omitted
+    # recorded because --demos was omitted, with the fast preset's demonstrator
+    with np.load(out / "demos.npz") as demos:
+        assert str(demos["policy"]) == "probing-expert"
     assert load_checkpoint(out / "model.pt")["counters"]["phase"] == "done"
+    # the final greedy evaluation kept a network; summary.json is strict JSON
+    assert summary["counters"]["evals"] >= 1 and (out / "best.pt").is_file()
+    json.loads((out / "summary.json").read_text(), parse_constant=pytest.fail)
     assert read_csv(out / "episodes.csv")
     policy = make_policy(str(out / "model.pt"))
     assert (policy.obs_mode, policy.stack) == ("state", 4)  # the fast state preset stacks 4

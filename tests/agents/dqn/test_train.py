@@ -26,6 +26,7 @@ TINY = {
     "log_interval": 10,
     "random_level_episodes": 2,
     "buffer_size": 2000,
+    "eval_episodes": 3,
 }
 
 
