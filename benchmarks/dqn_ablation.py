@@ -1,21 +1,24 @@
 """The paper's ablation on this CPU: four prior-knowledge variants and SB3's DQN, same budget.
 
-Trains, one after the other with the same seed and wall-clock budget, the four variants of the
-paper's Fig. 5 (prior knowledge in both steps, step 1 only, step 2 only, none = plain DQN) with
-the ``fast`` preset, and Stable-Baselines3's ``DQN`` (``MlpPolicy``, its defaults except the
-exploration schedule) on the same env as an outside reference; then evaluates each greedy
-policy on the same evaluation episodes. The anchor is the scripted expert that recorded the
-demonstrations (and the random policy).
+Trains, with the same seeds and wall-clock budget, the four variants of the paper's Fig. 5
+(prior knowledge in both steps, step 1 only, step 2 only, none = plain DQN) with the ``fast``
+preset, and Stable-Baselines3's ``DQN`` (``MlpPolicy``, its defaults except the exploration
+schedule) on the same env as an outside reference; then evaluates each kept policy (``best.pt``
+when the preset evaluates during training, else ``model.pt``; SB3's final model) greedily on the
+same evaluation episodes. Anchors: the scripted experts and the random policy.
 
-Run: ``.venv/bin/python benchmarks/dqn_ablation.py --obs state --minutes 3 --episodes 200``
-(run directories go to ``--out``, default a temporary directory).
+Run: ``.venv/bin/python benchmarks/dqn_ablation.py --obs state --minutes 5 --seeds 0,1 --jobs 2``
+(run directories go to ``--out``, default a temporary directory). With ``--jobs 2`` two runs
+share the two cores, each on one torch thread.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -70,54 +73,104 @@ def train_sb3(obs_mode: str, minutes: float, seed: int):
     return SB3Policy(model, obs_mode, stack), int(model.num_timesteps)
 
 
+def _run_variant(job: tuple[str, str, int, float, str, str, int]) -> tuple[str, int, int, dict]:
+    """Train one variant for one seed and evaluate its kept network (a worker process)."""
+    variant, obs, seed, minutes, demos, out, episodes = job
+    s1, s2 = VARIANTS[variant]
+    cfg = preset("fast", obs).replace(
+        prior_step1=s1, prior_step2=s2, seed=seed, time_limit_min=minutes
+    )
+    res = train(cfg, Path(out) / f"{obs}-{variant}-seed{seed}", demos=demos)
+    best = res.out_dir / "best.pt"
+    policy = load_policy(best if best.is_file() else res.checkpoint)
+    steps = res.summary["counters"]["env_steps"]
+    return variant, seed, steps, evaluate(policy, episodes, EVAL_SEED).summary()
+
+
+def _run_sb3(job: tuple[str, int, float, int]) -> tuple[str, int, int, dict]:
+    obs, seed, minutes, episodes = job
+    import torch
+
+    torch.set_num_threads(1)  # as the cellsim runs: one thread per run on the shared CPU
+    policy, steps = train_sb3(obs, minutes, seed)
+    return "sb3", seed, steps, evaluate(policy, episodes, EVAL_SEED).summary()
+
+
+LABELS = {
+    "dqn": "plain DQN (`dqn`)",
+    "step1": "prior in step 1 only (`step1`)",
+    "step2": "prior in step 2 only (`step2`)",
+    "both": "prior in both steps (`both`, the paper's)",
+    "sb3": "SB3 DQN (no demos)",
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--obs", choices=("state", "pixels"), default="state")
     parser.add_argument("--minutes", type=float, default=3.0, help="budget per run")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--demos", help="demonstrations .npz (default: record 200 expert episodes)")
+    parser.add_argument("--seeds", default="0", help="comma-separated training seeds")
+    parser.add_argument("--jobs", type=int, default=1, help="runs trained at the same time")
+    parser.add_argument(
+        "--demos", help="demonstrations .npz (default: record 200 probing-expert episodes)"
+    )
     parser.add_argument("--out", help="directory for the runs (default: temporary)")
     parser.add_argument("--no-sb3", action="store_true")
     args = parser.parse_args()
+    seeds = [int(v) for v in args.seeds.split(",") if v.strip()]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out or tmp)
+        out.mkdir(parents=True, exist_ok=True)
         demos = args.demos
         if demos is None:
             from agents.demos import record_demos, save_demos
 
             demos = str(out / "demos.npz")
             if not Path(demos).is_file():
-                save_demos(record_demos("expert", 200, seed=10_000 + args.seed), demos)
-        rows = []
-        for variant, (s1, s2) in VARIANTS.items():
-            cfg = preset("fast", args.obs).replace(
-                prior_step1=s1, prior_step2=s2, seed=args.seed, time_limit_min=args.minutes
-            )
-            res = train(cfg, out / f"{args.obs}-{variant}", demos=demos)
-            policy = load_policy(res.checkpoint)
-            c = res.summary["counters"]
-            rows.append((variant, c["env_steps"], evaluate(policy, args.episodes, EVAL_SEED)))
-        if not args.no_sb3:
-            policy, steps = train_sb3(args.obs, args.minutes, args.seed)
-            rows.append(("SB3 DQN (no demos)", steps, evaluate(policy, args.episodes, EVAL_SEED)))
-        for name in ("expert", "random"):
-            rows.append((f"anchor: {name}", 0, evaluate(name, args.episodes, EVAL_SEED)))
+                save_demos(record_demos("probing-expert", 200, seed=10_000), demos)
+        jobs = [(v, args.obs, s, args.minutes, str(demos), str(out), args.episodes)
+                for s in seeds for v in VARIANTS]  # fmt: skip
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
+            futures = [pool.submit(_run_variant, job) for job in jobs]
+            if not args.no_sb3:
+                futures += [pool.submit(_run_sb3, (args.obs, s, args.minutes, args.episodes))
+                            for s in seeds]  # fmt: skip
+            results = [f.result() for f in futures]
+        anchors = [(f"anchor: {name}", evaluate(name, args.episodes, EVAL_SEED).summary())
+                   for name in ("expert", "probing-expert", "random")]  # fmt: skip
 
-    print(f"obs {args.obs}, {args.minutes:g} min per run, seed {args.seed}, "
-          f"{args.episodes} evaluation episodes (seed {EVAL_SEED})\n")  # fmt: skip
-    print("| policy | env steps trained | success | 95% CI | out of sight | mean return | "
+    print(f"obs {args.obs}, {args.minutes:g} min per run, seeds {args.seeds}, {args.jobs} "
+          f"at a time, {args.episodes} evaluation episodes (seed {EVAL_SEED})\n")  # fmt: skip
+    print("| policy | seed | env steps trained | success | 95% CI | out of sight | mean return | "
           "total force [µN] | total indentation [µm] |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|")
-    for name, steps, report in rows:
-        s = report.summary()
-        f = s["mean_total_force_n"]
-        i = s["mean_total_indentation_um"]
+    print("|---|---|---|---|---|---|---|---|---|")
+
+    def row(name: str, seed: str, steps: str, s: dict) -> None:
+        f, i = s["mean_total_force_n"], s["mean_total_indentation_um"]
         lo, hi = s["success_ci95"]
-        print(f"| {name} | {steps:,} | {s['success_rate']:.1%} | [{lo:.2f}, {hi:.2f}] | "
+        print(f"| {name} | {seed} | {steps} | {s['success_rate']:.1%} | [{lo:.2f}, {hi:.2f}] | "
               f"{s['out_of_sight_rate']:.1%} | {s['mean_return']:.2f} | "
               f"{'n/a' if f is None else f'{f * 1e6:.2f}'} | "
               f"{'n/a' if i is None else f'{i:.0f}'} |")  # fmt: skip
+
+    for key, label in LABELS.items():
+        mine = [r for r in results if r[0] == key]
+        for _, seed, steps, summary in mine:
+            row(label, str(seed), f"{steps:,}", summary)
+    for name, summary in anchors:
+        row(name, "-", "0", summary)
+    print("\nmean over seeds:\n")
+    print("| policy | success | out of sight | mean return |")
+    print("|---|---|---|---|")
+    for key, label in LABELS.items():
+        mine = [r[3] for r in results if r[0] == key]
+        if mine:
+            m = {k: float(np.mean([s[k] for s in mine]))
+                 for k in ("success_rate", "out_of_sight_rate", "mean_return")}  # fmt: skip
+            print(f"| {label} | {m['success_rate']:.1%} | {m['out_of_sight_rate']:.1%} | "
+                  f"{m['mean_return']:.2f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import time
 
 from agents.evaluate import evaluate
 
-POLICIES = ("expert", "noisy-expert", "naive", "random")
+POLICIES = ("expert", "probing-expert", "noisy-expert", "naive", "random")
 
 
 def main() -> None:

@@ -2,11 +2,13 @@
 
 The whole pipeline of the paper on this machine, with a GIF of the trained agent rotating a cell:
 
-1. record 200 expert demonstration episodes (the paper's 200 episodes of prior knowledge);
+1. record 200 demonstration episodes of the probing expert (the paper's 200 episodes of prior
+   knowledge, from an operator who, like the agent, does not see the cell's mechanics);
 2. train with the ``fast`` preset: step 1 on the demonstrations alone, step 2 interacting with
-   every batch keeping 40% demonstrations (``--minutes`` of wall-clock in all);
-3. evaluate the greedy agent on ``--episodes`` new episodes with randomised mechanics, next to
-   the expert and the random policy;
+   every batch keeping a share of demonstrations (``--minutes`` of wall-clock in all), keeping
+   the network of the best greedy evaluation as ``best.pt``;
+3. evaluate that greedy agent on ``--episodes`` new episodes with randomised mechanics, next to
+   the two experts and the random policy;
 4. draw Fig. 5 and Fig. 6 (``cellsim plot``);
 5. record one episode of the agent as a GIF (``cellsim record``).
 
@@ -47,8 +49,11 @@ def main() -> int:
 
     demos = out / "demos.npz"
     if not demos.is_file():
-        print(f"[1/5] recording {args.demo_episodes} expert demonstration episodes", flush=True)
-        save_demos(record_demos("expert", args.demo_episodes, seed=10_000 + args.seed), demos)
+        print(f"[1/5] recording {args.demo_episodes} probing-expert demonstration episodes",
+              flush=True)  # fmt: skip
+        save_demos(
+            record_demos("probing-expert", args.demo_episodes, seed=10_000 + args.seed), demos
+        )
     else:
         print(f"[1/5] reusing {demos}")
 
@@ -62,11 +67,13 @@ def main() -> int:
     code = cellsim(train_args)
     if code != 0:
         return code
-    model = run_dir / "model.pt"
+    model = run_dir / "best.pt"
+    if not model.is_file():
+        model = run_dir / "model.pt"
 
     print(f"[3/5] evaluating on {args.episodes} new episodes (seed {EVAL_SEED})", flush=True)
     rows = {}
-    for name in (str(model), "expert", "random"):
+    for name in (str(model), "probing-expert", "expert", "random"):
         rows[name] = evaluate(name, episodes=args.episodes, seed=EVAL_SEED).summary()
     report = out / "evaluation.json"
     report.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
