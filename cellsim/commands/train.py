@@ -14,7 +14,7 @@ CellRotation-v0 (ε-greedy), every batch keeping a share of demonstrations (pape
 Presets: 'paper' is the paper's settings (4×80×80 pixels, Fig. 4 network, 1,000,000 step-1
 updates, 9,000 episodes, replay 50,000, ε 0.2 → 0.0001 over 200,000 frames; many hours on a
 CPU); 'fast' is a shorter set tuned on a 2-core CPU: a 10-minute budget with --obs state
-(85-87% success there), 60 minutes with pixels (wall-clock, both steps included). Any
+(81-87% success there, 3 seeds), 60 minutes with pixels (wall-clock, both steps included). Any
 parameter can be changed with --set key=value (repeatable) or a TOML file (--config);
 --help-params lists them all with units and the paper's values.
 
