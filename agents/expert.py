@@ -152,8 +152,8 @@ class _Episode:
     """Constants of one episode's world, computed once (pure floats).
 
     The geometry (cell axes, pipette shape, holding pipette) is the world's, as seen under the
-    microscope; the mechanics (E, ν, μ_H, μ_I, P_H) are ``mechanics``' when given (a belief),
-    else the world's true ones.
+    microscope; the mechanics (E, ν, μ_H, μ_I, P_H) are those of ``mechanics_params`` when given
+    (a belief), else the world's true ones.
     """
 
     def __init__(self, world: World, mechanics_params: SimParams | None = None) -> None:
@@ -303,6 +303,11 @@ class StrokeController:
     def skip_probe(self) -> None:
         """The action last returned was not taken: do not judge the threshold by its outcome."""
         self._slide_from_rad = None
+
+    def _expect_turn(self, world: World) -> None:
+        """When probing: the action about to be returned should turn the cell; check next step."""
+        if self.probe_step_um is not None:
+            self._slide_from_rad = world.polar_angle_rad
 
     # ------------------------------------------------------------------ geometry
     def _geometry(self, world: World, side: int) -> tuple[_Geometry, float, float]:
@@ -459,8 +464,8 @@ class StrokeController:
                     return toward
                 if geo.depth_um >= target + 1.0:
                     return away
-                if self.probe_step_um is not None and geo.covered:
-                    self._slide_from_rad = world.polar_angle_rad
+                if geo.covered:
+                    self._expect_turn(world)
                 return plan.slide
             self.mode = "place"
         # "place": lift clear of the cell, move to the next stroke's start, then press (stroke).
@@ -499,14 +504,11 @@ class StrokeController:
         d_away, a_away = ep.point_depth(cx, cy + side, theta)
         need_left = self._target_depth(ep.threshold_um(a_left)) + CORNER_MARGIN_UM
         need_away = self._target_depth(ep.threshold_um(a_away)) + CORNER_MARGIN_UM
-        probing = self.probe_step_um is not None
         if need_left <= d_left < need_left + 1.0:
-            if probing:
-                self._slide_from_rad = world.polar_angle_rad
+            self._expect_turn(world)
             return LEFT
         if d_away >= need_away and d_away > 0.0:
-            if probing:
-                self._slide_from_rad = world.polar_angle_rad
+            self._expect_turn(world)
             return away
         return LEFT
 

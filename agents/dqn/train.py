@@ -38,13 +38,13 @@ import torch
 
 import cellsim
 from agents.dqn.buffers import FrameReplay, MixedSampler
-from agents.dqn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
+from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint, save_checkpoint
 from agents.dqn.config import TrainConfig
 from agents.dqn.logging import MetricsLogger
 from agents.dqn.losses import dqn_loss
 from agents.dqn.networks import make_network
 from agents.dqn.schedules import EpsilonSchedule
-from agents.evaluate import episode_seeds
+from agents.evaluate import episode_seeds, run_episode
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path, atomic_write_text
 
@@ -366,18 +366,11 @@ def train(
         t0 = time.perf_counter()
         if eval_env is None:
             eval_env = cellsim.make_env(**cfg.env_kwargs())
-        wins, total = 0, 0.0
-        for seed in eval_seeds:
-            o, _ = eval_env.reset(seed=seed)
-            while True:
-                with torch.inference_mode():
-                    a = int(online(torch.as_tensor(o).unsqueeze(0)).argmax())
-                o, r, term, trunc, inf = eval_env.step(a)
-                total += float(r)
-                if term or trunc:
-                    wins += bool(inf["is_success"])
-                    break
-        success, mean_return = wins / len(eval_seeds), total / len(eval_seeds)
+        greedy = DQNPolicy(online, cfg.obs_mode, cfg.stack, threads=None)  # sets eval mode
+        played = [run_episode(greedy, eval_env, seed) for seed in eval_seeds]
+        online.train()
+        success = sum(e.success for e in played) / len(played)
+        mean_return = math.fsum(e.ret for e in played) / len(played)
         counters["evals"] += 1
         best = (counters["best_success"], counters["best_return"])
         improved = (success, mean_return) > best
