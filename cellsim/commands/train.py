@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--demos",
         metavar="PATH",
-        help="demonstrations .npz from `cellsim demos`; default: record them with the expert",
+        help="demonstrations .npz from `cellsim demos`; default: record them with demo_policy",
     )
     p.add_argument(
         "--variant",
