@@ -64,6 +64,9 @@ CYTOPLASM_RADIUS_UM = (30.0, 75.0)
 ZONA_SEMI_AXIS_UM = (40.0, 100.0)
 """Accepted semi-axes of the zona pellucida's outer edge [µm]."""
 
+ZONA_RING_UM = (3.0, 40.0)
+"""Both zona methods look for the zona's outer edge this far outside the cytoplasm [µm]."""
+
 ZONA_METHODS = ("canny", "radial")
 """Methods of :func:`detect_zona` (step 4); the first is the default."""
 
@@ -925,8 +928,7 @@ def _zona_radial(
     h, w = n.shape
     cx, cy = cyto.center_px
     r_c = cyto.radius_px
-    r_min = r_c + 3.0 / s
-    r_max = r_c + 40.0 / s
+    r_min, r_max = (r_c + d_um / s for d_um in ZONA_RING_UM)
     n_theta = 360
     n_r = math.ceil(r_max)
     sm = cv2.GaussianBlur(n, (0, 0), 0.7)
@@ -1023,7 +1025,7 @@ def _zona_canny(
     h, w = n.shape
     cx, cy = cyto.center_px
     r_c = cyto.radius_px
-    r_in, r_out = r_c + 3.0 / s, r_c + 40.0 / s
+    r_in, r_out = (r_c + d_um / s for d_um in ZONA_RING_UM)
     pad = 4
     x0, x1 = max(0, int(cx - r_out) - pad), min(w, math.ceil(cx + r_out) + pad + 1)
     y0, y1 = max(0, int(cy - r_out) - pad), min(h, math.ceil(cy + r_out) + pad + 1)
