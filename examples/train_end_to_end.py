@@ -2,8 +2,9 @@
 
 The whole pipeline of the paper on this machine, with a GIF of the trained agent rotating a cell:
 
-1. record 200 demonstration episodes of the probing expert (the paper's 200 episodes of prior
-   knowledge, from an operator who, like the agent, does not see the cell's mechanics);
+1. record the fast preset's number of demonstration episodes of the probing expert (1,000 for
+   state observations; the paper has 200 episodes of prior knowledge) from an operator who, like
+   the agent, does not see the cell's mechanics;
 2. train with the ``fast`` preset: step 1 on the demonstrations alone, step 2 interacting with
    every batch keeping a share of demonstrations (``--minutes`` of wall-clock in all), keeping
    the network of the best greedy evaluation as ``best.pt``;
@@ -34,11 +35,17 @@ def main() -> int:
     parser.add_argument("--obs", choices=("state", "pixels"), default="state")
     parser.add_argument("--minutes", type=float, default=10.0, help="training wall-clock budget")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes")
-    parser.add_argument("--demo-episodes", type=int, default=200)
+    parser.add_argument(
+        "--demo-episodes",
+        type=int,
+        default=None,
+        help="demonstration episodes (default: the fast preset's demo_episodes, 1000 for state)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
     from agents.demos import record_demos, save_demos
+    from agents.dqn.config import preset
     from agents.evaluate import evaluate
     from cellsim.cli import main as cellsim
 
@@ -48,6 +55,8 @@ def main() -> int:
     t_start = time.perf_counter()
 
     demos = out / "demos.npz"
+    if args.demo_episodes is None:
+        args.demo_episodes = preset("fast", args.obs).demo_episodes
     if not demos.is_file():
         print(f"[1/5] recording {args.demo_episodes} probing-expert demonstration episodes",
               flush=True)  # fmt: skip

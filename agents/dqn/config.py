@@ -12,7 +12,8 @@ and the paper's value. Presets:
 * ``fast``: settings tuned to reach the success goals quickest on a 2-core CPU (n-step returns,
   Double DQN, the DQfD margin loss, a shorter step 1, fewer and — for state observations —
   larger updates per env step, demonstrations from the probing expert, a decaying learning rate
-  and the best greedy network kept as ``best.pt``).
+  and the best greedy network kept as ``best.pt``; for state observations also 1,000
+  demonstration episodes and failed scenes replayed in 30% of the episodes).
 
 A configuration is built as preset → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).
@@ -96,6 +97,12 @@ class TrainConfig:
     buffer_size: int = _f(50_000, "replay memory size in frames ≈ transitions (paper: 50000)")
     batch_size: int = _f(64, "transitions per update (paper: 64)")
     demo_fraction: float = _f(0.4, "share of demonstrations per step 2 batch (paper: 0.4)")
+    replay_failed_fraction: float = _f(
+        0.0,
+        "share of step 2 episodes that replay the scene of a failed training episode not yet"
+        " solved (same seed: cell, mechanics, start); 0 = off, every episode new (the paper)",
+    )
+    failed_scenes_kept: int = _f(200, "most recent failed scenes kept for replay_failed_fraction")
     train_frequency: int = _f(1, "env steps between updates in step 2")
     gradient_steps: int = _f(1, "updates each time step 2 trains")
     # --- learning
@@ -158,10 +165,17 @@ class TrainConfig:
             "eval_interval_episodes",
         ):
             need(getattr(self, name) >= 0, name, "must be ≥ 0")
+        need(self.failed_scenes_kept >= 1, "failed_scenes_kept", "must be ≥ 1")
         need(self.eval_episodes >= 1, "eval_episodes", "must be ≥ 1")
         need(0.0 < self.lr_end_fraction <= 1.0, "lr_end_fraction", "must be in (0, 1]")
         need(self.buffer_size >= 2, "buffer_size", "must be ≥ 2")
-        for name in ("epsilon_start", "epsilon_end", "demo_fraction", "gamma"):
+        for name in (
+            "epsilon_start",
+            "epsilon_end",
+            "demo_fraction",
+            "gamma",
+            "replay_failed_fraction",
+        ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
         for name in ("learning_rate", "huber_delta"):
             value = getattr(self, name)
@@ -338,6 +352,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "epsilon_end": 0.01,
             "epsilon_anneal_frames": 100_000,
             "demo_fraction": 0.2,  # less pull towards the demonstrations' just-past-threshold depth
+            # rotations over 120° (a polar body near the holding pipette) fail most: replay
+            # failed scenes in 30% of the episodes (89.5-89.7% vs 79-87% in 10 min, 2 seeds)
+            "replay_failed_fraction": 0.3,
+            "demo_episodes": 1000,  # when --demos is omitted: ≈ 1 min of probing-expert play
             # the update, not the env, is the cost: large batches every 8 env steps see 8× more
             # episodes than one small batch per step in the same time (68% → 87% in 10 min)
             "train_frequency": 8,

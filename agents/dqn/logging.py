@@ -46,8 +46,10 @@ EPISODE_FIELDS: tuple[str, ...] = (
     "steps",
     "epsilon",
     "wall_s",
+    "seed",
 )
-"""Columns of ``episodes.csv``."""
+"""Columns of ``episodes.csv`` (``seed``: ``env.reset(seed=...)`` of the episode replays its
+scene — cell, mechanics and start)."""
 
 LOSS_FIELDS: tuple[str, ...] = (
     "phase",

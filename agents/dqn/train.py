@@ -12,7 +12,9 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    env steps; each batch mixes the agent's replay and (``prior_step2``) a fixed share of
    demonstrations. ε anneals from ``epsilon_start`` to ``epsilon_end`` over
    ``epsilon_anneal_frames`` frames. A truncated episode (step limit) bootstraps from its final
-   observation; a terminated one (success, out of sight) does not.
+   observation; a terminated one (success, out of sight) does not. Each episode's seed is
+   logged; with ``replay_failed_fraction`` > 0 a share of the episodes replays the scene of a
+   failed one until it is solved (:class:`FailedScenes`).
 
 The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
 (:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
@@ -28,7 +30,7 @@ import json
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,7 +50,14 @@ from agents.evaluate import episode_seeds, run_episode
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path, atomic_write_text
 
-__all__ = ["TrainResult", "demo_levels", "load_demo_arrays", "random_levels", "train"]
+__all__ = [
+    "FailedScenes",
+    "TrainResult",
+    "demo_levels",
+    "load_demo_arrays",
+    "random_levels",
+    "train",
+]
 
 SUCCESS_WINDOW = 100
 """Episodes in the running success rate of the progress bar (the paper averages per 100)."""
@@ -82,6 +91,58 @@ class TrainResult:
         """The network to deploy: ``best.pt`` if the run kept one, else ``model.pt``."""
         best = self.out_dir / "best.pt"
         return best if best.is_file() else self.checkpoint
+
+
+# ---------------------------------------------------------------------- episode scenes
+class FailedScenes:
+    """Scenes of failed training episodes, replayed until the agent solves them.
+
+    Every step 2 episode starts from ``env.reset(seed=s)``; the seed fixes the whole scene (cell
+    shape, mechanics, polar body, pipette start). With probability ``fraction`` a new episode
+    replays the seed of a failed episode not yet solved instead of a new one, so the hard scenes
+    (a polar body next to the holding pipette, stiff cells) are practised more often, as in
+    prioritised level replay (Jiang et al. 2021). A replayed scene that succeeds is dropped.
+
+    Parameters
+    ----------
+    fraction : float
+        Probability of replaying a kept failure (0: every episode is new, the paper's loop).
+    capacity : int
+        Most recent failures kept.
+    """
+
+    def __init__(self, fraction: float, capacity: int) -> None:
+        self.fraction = float(fraction)
+        self._seeds: deque[int] = deque(maxlen=int(capacity))
+
+    def __len__(self) -> int:
+        return len(self._seeds)
+
+    def draw(self, rng: np.random.Generator) -> int:
+        """The seed of the next episode: a new one, or a kept failure."""
+        seed = int(rng.integers(2**31))
+        if self.fraction > 0 and self._seeds and rng.random() < self.fraction:
+            seed = self._seeds[int(rng.integers(len(self._seeds)))]
+        return seed
+
+    def record(self, seed: int, success: bool) -> None:
+        """Keep a failed episode's seed; forget a solved one."""
+        if self.fraction <= 0:
+            return
+        if success:
+            if seed in self._seeds:
+                self._seeds.remove(seed)
+        elif seed not in self._seeds:
+            self._seeds.append(int(seed))
+
+    def seeds(self) -> list[int]:
+        """The kept seeds, oldest first (saved in checkpoints)."""
+        return list(self._seeds)
+
+    def load(self, seeds: Sequence[int]) -> None:
+        """Restore :meth:`seeds` from a checkpoint."""
+        self._seeds.clear()
+        self._seeds.extend(int(s) for s in seeds)
 
 
 # ---------------------------------------------------------------------- demonstrations
@@ -279,6 +340,7 @@ def train(
         cfg.buffer_size, frame_shape, cfg.stack, env.observation_space.dtype, cfg.gamma, cfg.n_step
     )
 
+    failed_scenes = FailedScenes(cfg.replay_failed_fraction, cfg.failed_scenes_kept)
     counters = {"phase": "pretrain", "updates": 0, "pretrain_updates": 0, "env_steps": 0,
                 "episodes": 0, "wall_s": 0.0, "evals": 0, "best_success": -1.0,
                 "best_return": -math.inf, "best_episode": -1}  # fmt: skip
@@ -294,6 +356,7 @@ def train(
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
             raise CellsimError(f"{ckpt_path} does not match this run: {exc}") from None
         counters.update(ckpt["counters"])
+        failed_scenes.load(ckpt.get("failed_scenes", ()))
         if best_path.is_file():  # best.pt may be newer than the last checkpoint: never lose it
             kept = load_checkpoint(best_path)["counters"]
             for key in ("best_success", "best_return", "best_episode"):
@@ -406,6 +469,7 @@ def train(
                 "optimizer": optimizer.state_dict(),
                 "counters": dict(counters),
                 "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
+                "failed_scenes": failed_scenes.seeds(),
                 "cellsim_version": cellsim.__version__,
             },
         )
@@ -516,12 +580,13 @@ def train(
         s_phase, u_phase = counters["env_steps"], counters["updates"]
         last_bar = time.perf_counter()
 
-        def new_episode() -> np.ndarray:
-            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        def new_episode() -> tuple[np.ndarray, int]:
+            seed = failed_scenes.draw(rng)
+            obs, _ = env.reset(seed=seed)
             replay.start_episode(obs)
-            return obs
+            return obs, seed
 
-        obs = new_episode()
+        obs, scene = new_episode()
         ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
         online_act = online
         while True:
@@ -552,6 +617,7 @@ def train(
             if terminated or truncated:
                 counters["episodes"] += 1
                 recent.append((bool(info["is_success"]), bool(info["out_of_sight"])))
+                failed_scenes.record(scene, bool(info["is_success"]))
                 logger.episode({
                     "episode": counters["episodes"],
                     "env_step": counters["env_steps"],
@@ -564,6 +630,7 @@ def train(
                     "steps": ep["steps"],
                     "epsilon": epsilon,
                     "wall_s": wall(),
+                    "seed": scene,
                 })  # fmt: skip
                 ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
                 if (
@@ -573,7 +640,7 @@ def train(
                 ):
                     greedy_evaluation()
                 t0 = time.perf_counter()
-                obs = new_episode()
+                obs, scene = new_episode()
                 timer.add("env", t0)
                 if bar is not None:
                     bar.update(1)

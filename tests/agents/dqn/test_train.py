@@ -166,3 +166,43 @@ def test_resume_never_replaces_a_newer_best_network_with_a_worse_one(tmp_path, e
             assert (float(r["success"]), float(r["return"])) > before
     kept = load_checkpoint(tmp_path / "run" / "best.pt")["counters"]
     assert (kept["best_success"], kept["best_return"]) >= before
+
+
+def test_failed_scenes_are_replayed_until_solved(tmp_path):
+    # 15-step episodes never rotate the cell: every episode fails
+    base = {"prior_step1": False, "prior_step2": False, "max_episode_steps": 15}
+    cfg = tiny(**base, train_env_steps=300, replay_failed_fraction=1.0, failed_scenes_kept=3)
+    train(cfg, tmp_path / "replay")
+    seeds = [int(r["seed"]) for r in read_csv(tmp_path / "replay" / "episodes.csv")]
+    assert len(seeds) == 20
+    # every episode after the first replays one of the kept failures: the first seed recurs
+    # and only the first one is new
+    assert len(set(seeds)) == 1
+
+    train(tiny(**base, train_env_steps=300, replay_failed_fraction=0.0), tmp_path / "fresh")
+    fresh = [int(r["seed"]) for r in read_csv(tmp_path / "fresh" / "episodes.csv")]
+    assert len(set(fresh)) == len(fresh) == 20
+
+
+def test_failed_scene_bookkeeping():
+    from agents.dqn.train import FailedScenes
+
+    rng = np.random.default_rng(0)
+    scenes = FailedScenes(0.5, capacity=2)
+    first = scenes.draw(rng)  # nothing failed yet: a new seed
+    scenes.record(first, success=False)
+    draws = [scenes.draw(rng) for _ in range(400)]
+    share = draws.count(first) / len(draws)
+    assert 0.4 < share < 0.6  # replayed at the configured fraction
+    scenes.record(11, success=False)
+    scenes.record(12, success=False)  # capacity 2: the oldest (first) is forgotten
+    assert scenes.seeds() == [11, 12]
+    scenes.record(11, success=True)  # solved: dropped
+    scenes.record(12, success=False)  # already kept: not doubled
+    assert scenes.seeds() == [12]
+    restored = FailedScenes(0.5, capacity=2)
+    restored.load(scenes.seeds())
+    assert restored.seeds() == [12] and len(restored) == 1
+    off = FailedScenes(0.0, capacity=2)
+    off.record(5, success=False)
+    assert len(off) == 0
