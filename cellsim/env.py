@@ -28,6 +28,7 @@ from cellsim.task import (
     CellRotationTask,
     RewardWeights,
     TaskStep,
+    edge_margin_um,
     in_field_of_view,
 )
 from cellsim.world import MoveResult, World
@@ -50,6 +51,7 @@ STATE_FIELDS: tuple[tuple[str, str, float, float], ...] = (
     ("in_contact", "1 when the pipette indents the cell, else 0", 0.0, 1.0),
     ("normal_cos", "cos α of the contact normal (0 without contact)", -1.0, 1.0),
     ("normal_sin", "sin α of the contact normal (0 without contact)", -1.0, 1.0),
+    ("edge_margin", "tip's distance to the field of view's nearest edge / 10 µm, ≤ 5", 0.0, 5.0),
 )
 """Fields of the ``obs_mode="state"`` vector: (name, meaning, low, high)."""
 
@@ -90,7 +92,7 @@ class CellRotationEnv(gym.Env):
     pipette 60, drawn anti-aliased with 1/16-px precision). Use :func:`cellsim.make_env` with
     ``stack=4`` for the paper's 4×80×80 input.
 
-    ``obs_mode="state"``: ``Box(float32, (12,))``:
+    ``obs_mode="state"``: ``Box(float32, (13,))``:
 
     ===  ===========  =============================================  ======  =====
     idx  name         meaning                                         min     max
@@ -107,7 +109,13 @@ class CellRotationEnv(gym.Env):
     9    in_contact   1 when the pipette indents the cell             0       1
     10   normal_cos   cos α of the contact normal (0 without contact) -1      1
     11   normal_sin   sin α of the contact normal (0 without contact) -1      1
+    12   edge_margin  tip's distance to the nearest edge of the       0       5
+                      field of view / 10 µm, capped at 5 (50 µm)
     ===  ===========  =============================================  ======  =====
+
+    ``edge_margin`` resolves what the position fields (1 µm = 0.01) barely do: how many 1 µm
+    steps are left before the tip leaves the field of view and the episode fails (the pixel
+    observation shows it as the tip's distance to the frame's border).
 
     ## Rewards
     Eq. 5, six named terms, reported in ``info["reward_terms"]`` (weights from
@@ -313,6 +321,7 @@ class CellRotationEnv(gym.Env):
             math.cos(2.0 * th), math.sin(2.0 * th),
             (m.indentation_um / 10.0) if contact else 0.0, 1.0 if contact else 0.0,
             math.cos(alpha) if contact else 0.0, math.sin(alpha) if contact else 0.0,
+            edge_margin_um(world.tip_um) / 10.0,
         )  # fmt: skip
         return np.array(vec, dtype=np.float32)
 

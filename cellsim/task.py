@@ -25,6 +25,7 @@ __all__ = [
     "ACTION_DELTAS_UM",
     "ACTION_NAMES",
     "APPROACH_RADIUS_UM",
+    "EDGE_MARGIN_CAP_UM",
     "FIELD_OF_VIEW_UM",
     "MAX_EPISODE_STEPS",
     "STEP_UM",
@@ -76,6 +77,21 @@ def in_field_of_view(tip_um: tuple[float, float]) -> bool:
     """Whether the pipette tip is inside :data:`FIELD_OF_VIEW_UM` (edges included)."""
     x0, y0, x1, y1 = FIELD_OF_VIEW_UM
     return x0 <= tip_um[0] <= x1 and y0 <= tip_um[1] <= y1
+
+
+EDGE_MARGIN_CAP_UM = 50.0
+"""Largest distance :func:`edge_margin_um` reports [µm]."""
+
+
+def edge_margin_um(tip_um: tuple[float, float]) -> float:
+    """Distance from the tip to the nearest edge of :data:`FIELD_OF_VIEW_UM` [µm].
+
+    0 on an edge (one more step outward leaves the field of view) and outside it, capped at
+    :data:`EDGE_MARGIN_CAP_UM`.
+    """
+    x0, y0, x1, y1 = FIELD_OF_VIEW_UM
+    x, y = tip_um
+    return min(EDGE_MARGIN_CAP_UM, max(0.0, min(x - x0, x1 - x, y - y0, y1 - y)))
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@ key            content
 ``env_spec``   ``obs_mode``, ``stack``, ``obs_shape``, ``n_actions``, ``env_kwargs`` (of
                :func:`cellsim.make_env`), ``env_id``
 ``network``    state dict of the online Q-network
+``policy``     state dict of the Polyak-averaged network (only with ``ema_tau`` > 0); when
+               present it is the checkpoint's policy (:func:`load_policy`)
 ``target``     state dict of the target network
 ``optimizer``  state dict of Adam
 ``counters``   ``phase`` ("pretrain", "interact" or "done"), ``updates``, ``pretrain_updates``,
@@ -151,6 +153,10 @@ class DQNPolicy:
         Probability of a uniformly random action at each step (ε-greedy evaluation, as the
         Nature DQN was evaluated with ε = 0.05); 0 is the greedy policy. The random actions are
         drawn from the generator given to :meth:`reset`, so an evaluation stays reproducible.
+    obs_shape : tuple of int, optional
+        Shape of the observations the network was trained on; given, an observation of another
+        shape (an env of another cellsim version, say) raises a one-line
+        :class:`cellsim.errors.CellsimError` instead of a matrix-size error.
     """
 
     def __init__(
@@ -161,9 +167,11 @@ class DQNPolicy:
         name: str = "dqn",
         threads: int | None = 1,
         epsilon: float = 0.0,
+        obs_shape: tuple[int, ...] | None = None,
     ) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
+        self.obs_shape = None if obs_shape is None else tuple(int(n) for n in obs_shape)
         self.net = net.eval()
         self.obs_mode = obs_mode
         self.stack = int(stack)
@@ -180,7 +188,14 @@ class DQNPolicy:
     @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Q-values ``(5,)`` of one observation."""
-        return self.net(torch.as_tensor(np.asarray(obs)).unsqueeze(0))[0].numpy()
+        obs = np.asarray(obs)
+        if self.obs_shape is not None and obs.shape != self.obs_shape:
+            raise CellsimError(
+                f"{self.name} was trained on observations of shape {self.obs_shape}, the env "
+                f"gives {obs.shape}: retrain it (state vectors have had 13 fields since "
+                "edge_margin was added) or evaluate it with the cellsim that trained it"
+            )
+        return self.net(torch.as_tensor(obs).unsqueeze(0))[0].numpy()
 
     def act(self, obs: np.ndarray, env: Any = None) -> int:
         """The action with the highest Q-value, or with probability ε a random one."""
@@ -218,10 +233,13 @@ def load_policy(
     if not 0.0 <= float(epsilon) <= 1.0:
         raise CellsimError(f"epsilon = {epsilon!r} must be in [0, 1]")
     ckpt = load_checkpoint(path_or_bytes)
-    net = build_network(ckpt)
+    net = build_network(ckpt, "policy" if "policy" in ckpt else "network")
     spec = ckpt["env_spec"]
     name = "dqn" if isinstance(path_or_bytes, bytes) else f"dqn:{Path(path_or_bytes).name}"
     try:
-        return DQNPolicy(net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon)
+        shape = tuple(int(n) for n in spec["obs_shape"])
+        return DQNPolicy(
+            net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon, shape
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None

@@ -115,6 +115,12 @@ class TrainConfig:
     n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)")
     margin_weight: float = _f(0.0, "weight of the DQfD large-margin loss on demos; 0 = off")
     margin: float = _f(0.8, "margin of the large-margin loss")
+    ema_tau: float = _f(
+        0.0,
+        "Polyak averaging: after every update the policy network moves this fraction of the way"
+        " to the online one; the average is what greedy evaluations play, best.pt keeps and"
+        " model.pt's policy is (0 = off: the online network itself)",
+    )
     lr_end_fraction: float = _f(
         1.0, "learning rate at the end of step 2's budget, as a fraction (linear decay; 1 = off)"
     )
@@ -175,6 +181,7 @@ class TrainConfig:
             "demo_fraction",
             "gamma",
             "replay_failed_fraction",
+            "ema_tau",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
         for name in ("learning_rate", "huber_delta"):

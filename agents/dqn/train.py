@@ -14,7 +14,8 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    ``epsilon_anneal_frames`` frames. A truncated episode (step limit) bootstraps from its final
    observation; a terminated one (success, out of sight) does not. Each episode's seed is
    logged; with ``replay_failed_fraction`` > 0 a share of the episodes replays the scene of a
-   failed one until it is solved (:class:`FailedScenes`).
+   failed one until it is solved (:class:`FailedScenes`). With ``ema_tau`` > 0 the policy is
+   a Polyak average of the online network (:func:`polyak_update`).
 
 The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
 (:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
@@ -55,6 +56,7 @@ __all__ = [
     "TrainResult",
     "demo_levels",
     "load_demo_arrays",
+    "polyak_update",
     "random_levels",
     "train",
 ]
@@ -91,6 +93,20 @@ class TrainResult:
         """The network to deploy: ``best.pt`` if the run kept one, else ``model.pt``."""
         best = self.out_dir / "best.pt"
         return best if best.is_file() else self.checkpoint
+
+
+# ---------------------------------------------------------------------- policy averaging
+@torch.no_grad()
+def polyak_update(average: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
+    """Move every parameter of ``average`` the fraction ``tau`` of the way to ``online``'s.
+
+    ``θ_avg ← (1 − τ)·θ_avg + τ·θ``: an exponential moving average over about 1/τ updates.
+    The greedy policy of a DQN changes at almost every update ("policy churn"); the average
+    changes slowly, so the network that is evaluated and kept is not a lucky or unlucky
+    snapshot (weight averaging for stability, as in Nikishin et al. 2018).
+    """
+    avg, cur = list(average.parameters()), list(online.parameters())
+    torch._foreach_lerp_(avg, cur, float(tau))
 
 
 # ---------------------------------------------------------------------- episode scenes
@@ -307,6 +323,8 @@ def train(
         delta_scale=cfg.state_delta_scale,
     )
     target = copy.deepcopy(online).requires_grad_(False)
+    # the policy: the online network, or with ema_tau > 0 a Polyak average of it
+    policy_net = copy.deepcopy(online).requires_grad_(False) if cfg.ema_tau > 0 else online
     # fused Adam: one kernel for all parameters (≈ 1/3 less time per MLP update on the CPU)
     optimizer = torch.optim.Adam(online.parameters(), lr=cfg.learning_rate, fused=True)
     env_spec = {
@@ -350,6 +368,8 @@ def train(
         try:
             online.load_state_dict(ckpt["network"])
             target.load_state_dict(ckpt["target"])
+            if policy_net is not online:
+                policy_net.load_state_dict(ckpt.get("policy", ckpt["network"]))
             optimizer.load_state_dict(ckpt["optimizer"])
             rng.bit_generator.state = ckpt["rng"]["numpy"]
             torch.set_rng_state(ckpt["rng"]["torch"])
@@ -415,7 +435,7 @@ def train(
         return {
             "config": cfg.to_dict(),
             "env_spec": env_spec,
-            "network": online.state_dict(),
+            "network": policy_net.state_dict(),
             "counters": dict(counters),
             "cellsim_version": cellsim.__version__,
         }
@@ -429,7 +449,7 @@ def train(
         t0 = time.perf_counter()
         if eval_env is None:
             eval_env = cellsim.make_env(**cfg.env_kwargs())
-        greedy = DQNPolicy(online, cfg.obs_mode, cfg.stack, threads=None)  # sets eval mode
+        greedy = DQNPolicy(policy_net, cfg.obs_mode, cfg.stack, threads=None)  # sets eval mode
         played = [run_episode(greedy, eval_env, seed) for seed in eval_seeds]
         online.train()
         success = sum(e.success for e in played) / len(played)
@@ -466,6 +486,7 @@ def train(
                 "env_spec": env_spec,
                 "network": online.state_dict(),
                 "target": target.state_dict(),
+                **({"policy": policy_net.state_dict()} if policy_net is not online else {}),
                 "optimizer": optimizer.state_dict(),
                 "counters": dict(counters),
                 "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
@@ -495,6 +516,8 @@ def train(
         else:
             grad = math.nan
         optimizer.step()
+        if policy_net is not online:
+            polyak_update(policy_net, online, cfg.ema_tau)
         timer.add("update", t0)
         counters["updates"] += 1
         if counters["phase"] == "pretrain":

@@ -37,6 +37,26 @@ def test_make_by_module_path_and_stacking():
     assert o.shape == (len(STATE_FIELDS),) and o.dtype == np.float32
 
 
+def test_edge_margin_counts_the_steps_left_in_the_field_of_view():
+    from cellsim.task import FIELD_OF_VIEW_UM, edge_margin_um
+
+    x0, _, x1, y1 = FIELD_OF_VIEW_UM
+    assert edge_margin_um((x0 + 7.0, 0.0)) == 7.0
+    assert edge_margin_um((0.0, y1 - 3.0)) == 3.0
+    assert edge_margin_um((x0, 0.0)) == 0.0 and edge_margin_um((x0 - 5.0, 0.0)) == 0.0
+    assert edge_margin_um((0.0, 0.0)) == 50.0  # capped
+    env = cellsim.make_env(obs_mode="state", stack=1)
+    index = [f[0] for f in STATE_FIELDS].index("edge_margin")
+    obs, _ = env.reset(seed=0, options={"pipette_tip_um": (x1 - 12.0, 0.0)})
+    assert obs[index] == pytest.approx(1.2)
+    for step in range(12):  # right: one step closer to the edge each time
+        obs, _, terminated, _, info = env.step(4)
+        assert obs[index] == pytest.approx((11 - step) / 10.0, abs=1e-6)
+        assert not terminated
+    _, _, terminated, _, info = env.step(4)  # past the edge
+    assert terminated and info["out_of_sight"]
+
+
 @pytest.mark.slow
 def test_sb3_check_env_and_dqn_cnn_learns():
     from stable_baselines3 import DQN

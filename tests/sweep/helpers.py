@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from cellsim.env import STATE_FIELDS
 from cellsim.params import load_preset
 from cellsim.sweep.cells import SweepTask, checkpoint_label
 from cellsim.sweep.spec import build_cells, parse_params
@@ -35,7 +36,7 @@ def tiny_checkpoint(path):
 
     cfg = preset("fast", "state").replace(hidden_sizes=(16, 16), stack=1)
     torch.manual_seed(0)
-    net = make_network(cfg.network, (12,), 5, hidden_sizes=cfg.hidden_sizes)
+    net = make_network(cfg.network, (len(STATE_FIELDS),), 5, hidden_sizes=cfg.hidden_sizes)
     save_checkpoint(
         path,
         {
@@ -43,7 +44,7 @@ def tiny_checkpoint(path):
             "env_spec": {
                 "obs_mode": "state",
                 "stack": cfg.stack,
-                "obs_shape": [12],
+                "obs_shape": [len(STATE_FIELDS)],
                 "n_actions": 5,
                 "env_kwargs": cfg.env_kwargs(),
             },

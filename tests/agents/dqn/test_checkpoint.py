@@ -8,12 +8,14 @@ from agents.dqn.checkpoint import load_checkpoint, load_policy, save_checkpoint
 from agents.dqn.config import preset
 from agents.dqn.networks import make_network
 from agents.policies import Policy
+from cellsim.env import STATE_FIELDS
 from cellsim.errors import CellsimError
 
 
-def _save(path, obs_mode="state"):
+def _save(path, obs_mode="state", fields=None):
     cfg = preset("fast", obs_mode).replace(hidden_sizes=(16, 16))
-    shape = (cfg.stack, 12) if obs_mode == "state" else (4, 80, 80)
+    fields = len(STATE_FIELDS) if fields is None else fields
+    shape = (cfg.stack, fields) if obs_mode == "state" else (4, 80, 80)
     torch.manual_seed(0)
     net = make_network(cfg.network, shape, 5, hidden_sizes=cfg.hidden_sizes)
     save_checkpoint(
@@ -81,6 +83,18 @@ def test_mismatched_weights_are_reported(tmp_path):
     save_checkpoint(path, ckpt)
     with pytest.raises(CellsimError, match="does not match"):
         load_policy(path)
+
+
+def test_checkpoint_of_an_older_state_vector_is_refused_in_one_line(tmp_path):
+    import cellsim
+    from agents.evaluate import run_episode
+
+    path = tmp_path / "old.pt"
+    _save(path, fields=12)  # before edge_margin
+    policy = load_policy(path)
+    env = cellsim.make_env(obs_mode="state", stack=policy.stack)
+    with pytest.raises(CellsimError, match=r"shape \(4, 12\), the env gives \(4, 13\)"):
+        run_episode(policy, env, seed=0)
 
 
 def test_save_is_atomic(tmp_path, monkeypatch):

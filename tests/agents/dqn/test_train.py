@@ -107,11 +107,14 @@ def test_refusals(tmp_path, expert_demos):
         train(tiny(), tmp_path / "d", demos=tmp_path / "missing.npz")
 
 
-def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos):
+@pytest.mark.parametrize("ema_tau", [0.0, 0.05])
+def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos, ema_tau):
     from agents.dqn.train import EVAL_SEED_ROOT
     from agents.evaluate import episode_seeds, run_episode
 
-    cfg = tiny(eval_interval_episodes=1, eval_episodes=2, train_env_steps=1200, seed=3)
+    cfg = tiny(
+        eval_interval_episodes=1, eval_episodes=2, train_env_steps=1200, seed=3, ema_tau=ema_tau
+    )
     result = train(cfg, tmp_path / "run", demos=expert_demos)
     rows = read_csv(tmp_path / "run" / "evaluations.csv")
     # one evaluation per episode after the observation frames, and one at the end
@@ -206,3 +209,33 @@ def test_failed_scene_bookkeeping():
     off = FailedScenes(0.0, capacity=2)
     off.record(5, success=False)
     assert len(off) == 0
+
+
+def test_polyak_average_is_the_policy(tmp_path, expert_demos):
+    import torch
+
+    from agents.dqn.networks import make_network
+    from agents.dqn.train import polyak_update
+
+    a, b = make_network("mlp", (4, 12), 5, (8,)), make_network("mlp", (4, 12), 5, (8,))
+    before = [p.clone() for p in a.parameters()]
+    polyak_update(a, b, 0.25)
+    for new, old, cur in zip(a.parameters(), before, b.parameters(), strict=True):
+        torch.testing.assert_close(new, 0.75 * old + 0.25 * cur)
+
+    train(tiny(ema_tau=0.02), tmp_path / "run", demos=expert_demos)
+    ckpt = load_checkpoint(tmp_path / "run" / "model.pt")
+    assert set(ckpt["policy"]) == set(ckpt["network"])
+    # the average lags behind the online network ...
+    assert any(not torch.equal(ckpt["policy"][k], ckpt["network"][k]) for k in ckpt["network"])
+    # ... and is what the checkpoint's policy plays
+    policy = load_policy(tmp_path / "run" / "model.pt", threads=None)
+    for key, value in policy.net.state_dict().items():
+        assert torch.equal(value, ckpt["policy"][key])
+    # resuming restores the average, not the online network
+    more = tiny(ema_tau=0.02, train_env_steps=500)
+    train(more, tmp_path / "run", demos=expert_demos, resume=True)
+    assert "policy" in load_checkpoint(tmp_path / "run" / "model.pt")
+    assert "policy" not in load_checkpoint(
+        train(tiny(), tmp_path / "plain", demos=expert_demos).checkpoint
+    )
