@@ -105,8 +105,8 @@ def polyak_update(average: torch.nn.Module, online: torch.nn.Module, tau: float)
     changes slowly, so the network that is evaluated and kept is not a lucky or unlucky
     snapshot (weight averaging for stability, as in Nikishin et al. 2018).
     """
-    avg, cur = list(average.parameters()), list(online.parameters())
-    torch._foreach_lerp_(avg, cur, float(tau))
+    for avg, cur in zip(average.parameters(), online.parameters(), strict=True):
+        avg.lerp_(cur, float(tau))
 
 
 # ---------------------------------------------------------------------- episode scenes
@@ -116,8 +116,9 @@ class FailedScenes:
     Every step 2 episode starts from ``env.reset(seed=s)``; the seed fixes the whole scene (cell
     shape, mechanics, polar body, pipette start). With probability ``fraction`` a new episode
     replays the seed of a failed episode not yet solved instead of a new one, so the hard scenes
-    (a polar body next to the holding pipette, stiff cells) are practised more often, as in
-    prioritised level replay (Jiang et al. 2021). A replayed scene that succeeds is dropped.
+    (rotations of more than 120°, which need two strokes within the step limit) are practised
+    more often, as in prioritised level replay (Jiang et al. 2021). A replayed scene that
+    succeeds is dropped.
 
     Parameters
     ----------
