@@ -35,6 +35,7 @@ __all__ = [
     "CellRotationTask",
     "RewardWeights",
     "TaskStep",
+    "edge_margin_um",
     "in_field_of_view",
 ]
 
