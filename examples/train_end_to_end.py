@@ -14,7 +14,7 @@ The whole pipeline of the paper on this machine, with a GIF of the trained agent
 5. record one episode of the agent as a GIF (``cellsim record``).
 
 Run: ``.venv/bin/python examples/train_end_to_end.py [--out runs/end_to_end] [--obs state]``
-(about 11 minutes on a 2-core CPU with the defaults). Everything goes into ``--out``.
+(about 12 minutes on a 2-core CPU with the defaults). Everything goes into ``--out``.
 """
 
 from __future__ import annotations
