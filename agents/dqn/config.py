@@ -360,7 +360,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "epsilon_anneal_frames": 100_000,
             "demo_fraction": 0.2,  # less pull towards the demonstrations' just-past-threshold depth
             # rotations over 120° (a polar body near the holding pipette) fail most: replay
-            # failed scenes in 30% of the episodes (89.5-89.7% vs 79-87% in 10 min, 2 seeds)
+            # failed scenes in 30% of the episodes (with edge_margin: 89.6% mean over 5 seeds in
+            # 10 min, against 83.2% over 4 runs without replay)
             "replay_failed_fraction": 0.3,
             "demo_episodes": 1000,  # when --demos is omitted: ≈ 1 min of probing-expert play
             # the update, not the env, is the cost: large batches every 8 env steps see 8× more
