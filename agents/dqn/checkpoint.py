@@ -125,6 +125,7 @@ def build_network(checkpoint: Mapping[str, Any], key: str = "network") -> nn.Mod
             int(spec["n_actions"]),
             hidden_sizes=tuple(cfg.get("hidden_sizes", (256, 256))),
             delta_scale=float(cfg.get("state_delta_scale", 0.0)),
+            dueling=bool(cfg.get("dueling", False)),
         )
         net.load_state_dict(checkpoint[key])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:

@@ -73,6 +73,7 @@ class TrainConfig:
     state_delta_scale: float = _f(
         0.0, "'mlp': also feed the differences of stacked state vectors times this; 0 = off"
     )
+    dueling: bool = _f(False, "dueling head: separate value and advantage streams (Wang 2016)")
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
@@ -115,6 +116,11 @@ class TrainConfig:
     n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)")
     margin_weight: float = _f(0.0, "weight of the DQfD large-margin loss on demos; 0 = off")
     margin: float = _f(0.8, "margin of the large-margin loss")
+    advantage_alpha: float = _f(
+        0.0,
+        "advantage learning: subtract this share of the target network's action gap at s from"
+        " the TD target, widening the gaps between actions (Bellemare 2016; 0 = off)",
+    )
     ema_tau: float = _f(
         0.0,
         "Polyak averaging: after every update the policy network moves this fraction of the way"
@@ -182,6 +188,7 @@ class TrainConfig:
             "gamma",
             "replay_failed_fraction",
             "ema_tau",
+            "advantage_alpha",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
         for name in ("learning_rate", "huber_delta"):

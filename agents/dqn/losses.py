@@ -13,6 +13,14 @@ et al. 2018) on demonstration samples,
     J_E = max_a [Q(s, a) + l(a_E, a)] − Q(s, a_E),   l = margin if a ≠ a_E else 0,
 
 pushes the demonstrated action's value above the others by at least the margin (0.8 here).
+
+The optional advantage-learning target (Baird 1999; Bellemare et al. 2016, "Increasing the
+action gap") subtracts a share α of the target network's action gap at s_t,
+
+    y_AL = y − α · (max_a Q_target(s_t, a) − Q_target(s_t, a_t)),
+
+which leaves the greedy policy's values unchanged but lowers every other action's: the gaps
+between actions grow, and the greedy choice is less easily flipped by the network's errors.
 """
 
 from __future__ import annotations
@@ -127,6 +135,7 @@ def dqn_loss(
     huber_delta: float = 1.0,
     margin_weight: float = 0.0,
     margin: float = 0.8,
+    advantage_alpha: float = 0.0,
 ) -> LossTerms:
     """Loss of one DQN update on a batch.
 
@@ -144,6 +153,8 @@ def dqn_loss(
         Weight λ of the large-margin loss (0: off, the paper's setting).
     margin : float, default 0.8
         Margin of the large-margin loss.
+    advantage_alpha : float, default 0.0
+        α of the advantage-learning target (0: off, the plain TD target).
 
     Returns
     -------
@@ -158,6 +169,12 @@ def dqn_loss(
         next_q_online = online(batch.next_obs) if double_dqn else None
         next_q_target = target(batch.next_obs)
         y = td_target(batch.returns, batch.discounts, next_q_target, next_q_online)
+        if advantage_alpha:
+            q_target_s = target(batch.obs)
+            gap = q_target_s.max(dim=1).values - q_target_s.gather(
+                1, batch.actions.unsqueeze(1)
+            ).squeeze(1)
+            y = y - float(advantage_alpha) * gap
     td = F.huber_loss(q_taken, y, delta=float(huber_delta))
     if margin_weight:
         jm = large_margin_loss(q, batch.actions, batch.is_demo, margin)

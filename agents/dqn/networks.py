@@ -19,6 +19,7 @@ from torch import nn
 
 __all__ = [
     "NETWORKS",
+    "DuelingHead",
     "MLPQNetwork",
     "NatureQNetwork",
     "PaperQNetwork",
@@ -31,14 +32,53 @@ def _conv_out(module: nn.Module, obs_shape: Sequence[int]) -> int:
         return int(module(torch.zeros(1, *obs_shape)).numel())
 
 
+class DuelingHead(nn.Module):
+    """Dueling output (Wang et al. 2016): ``Q(s, a) = V(s) + A(s, a) − mean_a A(s, a)``.
+
+    The value and the advantages have their own streams on the shared features, so the network
+    learns how good a state is once for all actions, and the small differences between the
+    actions (here ≈ 0.01–0.5 next to state values of tens) separately from it.
+
+    Parameters
+    ----------
+    n_features : int
+        Width of the shared features.
+    n_actions : int
+        Number of actions.
+    hidden : int, default 0
+        Width of a hidden layer (with a ReLU) in each stream; 0: one linear layer per stream.
+    """
+
+    def __init__(self, n_features: int, n_actions: int, hidden: int = 0) -> None:
+        super().__init__()
+
+        def stream(n_out: int) -> nn.Module:
+            if hidden <= 0:
+                return nn.Linear(n_features, n_out)
+            return nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Linear(hidden, n_out))
+
+        self.value = stream(1)
+        self.advantage = stream(n_actions)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """Q-values ``(B, n_actions)`` of features ``(B, n_features)``."""
+        adv = self.advantage(features)
+        return self.value(features) + adv - adv.mean(dim=1, keepdim=True)
+
+
 class _FrameQNetwork(nn.Module):
     """Common part of the CNNs: a 512-unit head on ``self.features`` and the uint8 scaling."""
 
     features: nn.Sequential
 
-    def _add_head(self, obs_shape: Sequence[int], n_actions: int) -> None:
+    def _add_head(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
         n_features = _conv_out(self.features, obs_shape)
-        self.head = nn.Sequential(nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions))
+        if dueling:
+            self.head: nn.Module = DuelingHead(n_features, n_actions, hidden=512)
+        else:
+            self.head = nn.Sequential(
+                nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions)
+            )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
@@ -61,9 +101,11 @@ class PaperQNetwork(_FrameQNetwork):
         ``(stack, height, width)``; the paper's is ``(4, 80, 80)``.
     n_actions : int
         Number of discrete actions (5).
+    dueling : bool, default False
+        Split the 512-unit head into value and advantage streams (:class:`DuelingHead`).
     """
 
-    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
+    def __init__(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
         super().__init__()
         channels = int(obs_shape[0])
         self.features = nn.Sequential(
@@ -76,7 +118,7 @@ class PaperQNetwork(_FrameQNetwork):
             nn.ReLU(),
             nn.Flatten(),
         )
-        self._add_head(obs_shape, n_actions)
+        self._add_head(obs_shape, n_actions, dueling)
 
 
 class NatureQNetwork(_FrameQNetwork):
@@ -91,9 +133,11 @@ class NatureQNetwork(_FrameQNetwork):
         ``(stack, height, width)``.
     n_actions : int
         Number of discrete actions.
+    dueling : bool, default False
+        Split the 512-unit head into value and advantage streams (:class:`DuelingHead`).
     """
 
-    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
+    def __init__(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
         super().__init__()
         self.features = nn.Sequential(
             nn.Conv2d(int(obs_shape[0]), 32, kernel_size=8, stride=4),
@@ -104,7 +148,7 @@ class NatureQNetwork(_FrameQNetwork):
             nn.ReLU(),
             nn.Flatten(),
         )
-        self._add_head(obs_shape, n_actions)
+        self._add_head(obs_shape, n_actions, dueling)
 
 
 class MLPQNetwork(nn.Module):
@@ -123,6 +167,9 @@ class MLPQNetwork(nn.Module):
         vectors, times this factor, are fed too: a 1° turn of the polar body changes its cos/sin
         by ≈ 0.017, too little next to the vectors themselves for the network to notice whether
         the cell is turning; times 50 it is ≈ 0.9.
+    dueling : bool, default False
+        Replace the output layer by value and advantage layers on the last hidden layer
+        (:class:`DuelingHead`).
     """
 
     def __init__(
@@ -131,6 +178,7 @@ class MLPQNetwork(nn.Module):
         n_actions: int,
         hidden_sizes: Sequence[int] = (256, 256),
         delta_scale: float = 0.0,
+        dueling: bool = False,
     ) -> None:
         super().__init__()
         shape = tuple(int(s) for s in obs_shape)
@@ -142,7 +190,7 @@ class MLPQNetwork(nn.Module):
         for h in hidden_sizes:
             layers += [nn.Linear(width, int(h)), nn.ReLU()]
             width = int(h)
-        layers.append(nn.Linear(width, n_actions))
+        layers.append(DuelingHead(width, n_actions) if dueling else nn.Linear(width, n_actions))
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -155,12 +203,24 @@ class MLPQNetwork(nn.Module):
         return self.net(flat)
 
 
+def _mlp(
+    obs_shape: Sequence[int],
+    n_actions: int,
+    hidden_sizes: Sequence[int] = (256, 256),
+    delta_scale: float = 0.0,
+    dueling: bool = False,
+) -> nn.Module:
+    return MLPQNetwork(obs_shape, n_actions, hidden_sizes, delta_scale, dueling)
+
+
 NETWORKS: dict[str, Callable[..., nn.Module]] = {
-    "paper": lambda obs_shape, n_actions, **_: PaperQNetwork(obs_shape, n_actions),
-    "nature": lambda obs_shape, n_actions, **_: NatureQNetwork(obs_shape, n_actions),
-    "mlp": lambda obs_shape, n_actions, hidden_sizes=(256, 256), delta_scale=0.0, **_: MLPQNetwork(
-        obs_shape, n_actions, hidden_sizes, delta_scale
+    "paper": lambda obs_shape, n_actions, dueling=False, **_: PaperQNetwork(
+        obs_shape, n_actions, dueling
     ),
+    "nature": lambda obs_shape, n_actions, dueling=False, **_: NatureQNetwork(
+        obs_shape, n_actions, dueling
+    ),
+    "mlp": _mlp,
 }
 """Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN) and ``mlp`` (state)."""
 
@@ -174,6 +234,7 @@ def make_network(
     n_actions: int,
     hidden_sizes: Sequence[int] = (256, 256),
     delta_scale: float = 0.0,
+    dueling: bool = False,
 ) -> nn.Module:
     """Build a Q-network by name.
 
@@ -190,6 +251,8 @@ def make_network(
     delta_scale : float, default 0.0
         The MLP's weight of the differences between stacked vectors (0: not fed; ignored by
         the CNNs).
+    dueling : bool, default False
+        Value and advantage streams (:class:`DuelingHead`) instead of one output layer.
 
     Returns
     -------
@@ -209,4 +272,10 @@ def make_network(
             f"{tuple(obs_shape)}: use network = 'mlp' for obs_mode = 'state'"
         )
     shape = tuple(int(s) for s in obs_shape)
-    return NETWORKS[name](shape, int(n_actions), hidden_sizes=hidden_sizes, delta_scale=delta_scale)
+    return NETWORKS[name](
+        shape,
+        int(n_actions),
+        hidden_sizes=hidden_sizes,
+        delta_scale=delta_scale,
+        dueling=bool(dueling),
+    )

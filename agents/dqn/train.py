@@ -322,6 +322,7 @@ def train(
         n_actions,
         hidden_sizes=cfg.hidden_sizes,
         delta_scale=cfg.state_delta_scale,
+        dueling=cfg.dueling,
     )
     target = copy.deepcopy(online).requires_grad_(False)
     # the policy: the online network, or with ema_tau > 0 a Polyak average of it
@@ -504,7 +505,14 @@ def train(
         batch = sampler.sample(rng)
         t0 = timer.add("sample", t0)
         terms = dqn_loss(
-            online, target, batch, cfg.double_dqn, cfg.huber_delta, cfg.margin_weight, cfg.margin
+            online,
+            target,
+            batch,
+            cfg.double_dqn,
+            cfg.huber_delta,
+            cfg.margin_weight,
+            cfg.margin,
+            cfg.advantage_alpha,
         )
         if cfg.lr_end_fraction < 1.0 and counters["phase"] == "interact":
             lr = cfg.learning_rate * (1.0 - (1.0 - cfg.lr_end_fraction) * budget_fraction())

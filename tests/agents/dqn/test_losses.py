@@ -89,3 +89,14 @@ def test_loss_gradient_flows_only_into_the_online_network():
     assert target.table.grad is None
     # only Q(s, a) of the taken actions get a TD gradient
     assert online.table.grad[0, 0] == 0 and online.table.grad[0, 1] != 0
+
+
+def test_advantage_learning_lowers_the_target_by_alpha_times_the_action_gap():
+    online = Table([[0.0, 2.0], [1.0, 0.0], [4.0, 6.0], [100.0, 100.0]])
+    # target at s: row 0 gap max(3, 1) - Q(0, a=1) = 2, row 1 (a=0 is greedy) gap 0
+    target = Table([[3.0, 1.0], [2.0, -1.0], [2.0, 8.0], [50.0, 50.0]])
+    plain = dqn_loss(online, target, _batch())
+    al = dqn_loss(online, target, _batch(), advantage_alpha=0.5)
+    # y0 = 1 + 0.5 * 8 - 0.5 * 2 = 4 (Q = 2, |err| = 2 -> 1.5); y1 = -1 - 0 (Q = 1 -> 1.5)
+    assert plain.td.item() == pytest.approx((2.5 + 1.5) / 2)
+    assert al.td.item() == pytest.approx((1.5 + 1.5) / 2)
