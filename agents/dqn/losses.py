@@ -167,14 +167,16 @@ def dqn_loss(
         # s' in its own gradient-free pass: one pass over [s; s'] would run the backward
         # over both halves (1.2-2× slower per update at the batch sizes used here)
         next_q_online = online(batch.next_obs) if double_dqn else None
-        next_q_target = target(batch.next_obs)
+        if advantage_alpha:
+            # the target network's values of s and s' in one pass
+            both = target(torch.cat((batch.obs, batch.next_obs)))
+            q_target_s, next_q_target = both[: len(q)], both[len(q) :]
+        else:
+            next_q_target = target(batch.next_obs)
         y = td_target(batch.returns, batch.discounts, next_q_target, next_q_online)
         if advantage_alpha:
-            q_target_s = target(batch.obs)
-            gap = q_target_s.max(dim=1).values - q_target_s.gather(
-                1, batch.actions.unsqueeze(1)
-            ).squeeze(1)
-            y = y - float(advantage_alpha) * gap
+            taken = q_target_s.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+            y = y - float(advantage_alpha) * (q_target_s.max(dim=1).values - taken)
     td = F.huber_loss(q_taken, y, delta=float(huber_delta))
     if margin_weight:
         jm = large_margin_loss(q, batch.actions, batch.is_demo, margin)
