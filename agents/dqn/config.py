@@ -13,7 +13,8 @@ and the paper's value. Presets:
   Double DQN, the DQfD margin loss, a shorter step 1, fewer and — for state observations —
   larger updates per env step, demonstrations from the probing expert, a decaying learning rate
   and the best greedy network kept as ``best.pt``; for state observations also 1,000
-  demonstration episodes and failed scenes replayed in 30% of the episodes).
+  demonstration episodes, failed scenes replayed in 30% of the episodes, advantage-learning
+  targets and a discount of 0.98).
 
 A configuration is built as preset → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).
@@ -359,6 +360,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "learning_rate": 1e-3,
             "margin_weight": 0.3,
             "n_step": 5,  # credit for the slow rotation reward reaches the press that allowed it
+            # a greedy agent stuck in a loop (a refused move, "stay", dithering) loses little
+            # per step next to values of ≈ 30: advantage learning and a shorter horizon widen
+            # those action gaps (seed 0: 92.0% → 95.3% with α = 0.9, 96.5% with γ = 0.98 too)
+            "advantage_alpha": 0.9,
+            "gamma": 0.98,
             "pretrain_updates": 3000,
             "learning_starts": 1000,
             # keep exploring "press deeper" while a stroke does not turn the cell
