@@ -144,6 +144,9 @@ def test_min_force_grows_with_pressure_and_holding_friction(a, mu_h1, mu_h2, mu_
         assert f2 > f1
     lo, hi = sorted((mu_h1, mu_h2))
     assume(hi - lo > 1e-6)
+    # dF/d(arctan μ_H) ∝ sin(|α| − arctan μ_I): 0 only at |α| = π with μ_I = 0, where F_I.min
+    # = F_H for every μ_H (the pipette pushes the cell straight into the holding pipette)
+    assume(math.sin(abs(m.wrap_angle(a)) - math.atan(mu_i)) > 1e-6)
     g_lo = m.min_rotation_force(a, lo, mu_i, 1e-6)
     g_hi = m.min_rotation_force(a, hi, mu_i, 1e-6)
     if math.isfinite(g_hi):
