@@ -362,7 +362,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "n_step": 5,  # credit for the slow rotation reward reaches the press that allowed it
             # a greedy agent stuck in a loop (a refused move, "stay", dithering) loses little
             # per step next to values of ≈ 30: advantage learning and a shorter horizon widen
-            # those action gaps (seed 0: 92.0% → 95.3% with α = 0.9, 96.5% with γ = 0.98 too)
+            # those action gaps (five seeds: 91.3% mean, 88-94%, against 89.6% without)
             "advantage_alpha": 0.9,
             "gamma": 0.98,
             "pretrain_updates": 3000,

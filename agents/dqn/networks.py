@@ -203,16 +203,6 @@ class MLPQNetwork(nn.Module):
         return self.net(flat)
 
 
-def _mlp(
-    obs_shape: Sequence[int],
-    n_actions: int,
-    hidden_sizes: Sequence[int] = (256, 256),
-    delta_scale: float = 0.0,
-    dueling: bool = False,
-) -> nn.Module:
-    return MLPQNetwork(obs_shape, n_actions, hidden_sizes, delta_scale, dueling)
-
-
 NETWORKS: dict[str, Callable[..., nn.Module]] = {
     "paper": lambda obs_shape, n_actions, dueling=False, **_: PaperQNetwork(
         obs_shape, n_actions, dueling
@@ -220,7 +210,7 @@ NETWORKS: dict[str, Callable[..., nn.Module]] = {
     "nature": lambda obs_shape, n_actions, dueling=False, **_: NatureQNetwork(
         obs_shape, n_actions, dueling
     ),
-    "mlp": _mlp,
+    "mlp": MLPQNetwork,
 }
 """Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN) and ``mlp`` (state)."""
 
