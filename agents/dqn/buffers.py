@@ -338,12 +338,17 @@ class FrameReplay:
 
     def sample_slots(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` uniformly drawn slots that each end a stored transition."""
-        if self.size == 0 or not self._valid(np.arange(self.size)).any():
+        if self.size == 0:
             raise ValueError("the replay memory holds no transition to sample")
         chosen = np.empty(0, dtype=np.int64)
+        tries = 0
         while len(chosen) < n:
             draw = rng.integers(0, self.size, size=2 * (n - len(chosen)) + 8)
             chosen = np.concatenate([chosen, draw[self._valid(draw)]])
+            tries += 1
+            # scanning the whole memory costs O(size): only when rejection keeps failing
+            if tries == 8 and not len(chosen) and not self._valid(np.arange(self.size)).any():
+                raise ValueError("the replay memory holds no transition to sample")
         return chosen[:n]
 
     def sample(self, n: int, rng: np.random.Generator, is_demo: bool = False) -> Batch:

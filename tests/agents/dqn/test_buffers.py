@@ -216,3 +216,10 @@ def test_add_without_an_open_episode_is_refused():
         buf.add(0, 0.0, np.zeros(1), False, False)
     with pytest.raises(ValueError, match="no transition"):
         buf.sample(1, np.random.default_rng(0))
+
+
+def test_sampling_a_memory_of_episode_starts_only_is_refused():
+    buf = FrameReplay(10, (1,), 1, dtype=np.int64)
+    buf.start_episode(np.zeros(1))  # one frame, no transition ends at it
+    with pytest.raises(ValueError, match="no transition"):
+        buf.sample(4, np.random.default_rng(0))
