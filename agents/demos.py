@@ -29,6 +29,8 @@ episode_return              (E,) f32      sum of rewards
 episode_total_force_n       (E,) f64      sum of F_I over the steps [N]
 episode_total_indentation   (E,) f64      sum of the indentation over the steps [µm]
 _um
+force_n                     (N,) f64      F_I of each step [N] (optional: files written before
+                                          it was added lack it)
 format                      ()  str       ``"cellsim-demos/1"``
 stack                       ()  int64     frames the recording policy saw stacked
 policy                      ()  str       name of the recording policy (``"human"`` for play)
@@ -74,6 +76,7 @@ _STEP_ARRAYS = {
     "next_frame": np.int64,
     "episode": np.int64,
 }
+_OPTIONAL_STEP_ARRAYS = {"force_n": np.float64}
 _EPISODE_ARRAYS = {
     "episode_start": np.int64,
     "episode_length": np.int64,
@@ -127,6 +130,9 @@ class DemoDataset:
         Frames the recording policy saw stacked.
     policy : str
         Name of the recording policy.
+    force_n : ndarray or None
+        F_I of each transition [N], length N (None for a file recorded before it was stored);
+        lets training re-weigh the force term of Eq. 5 (``force_weight_scale``).
     """
 
     frames: np.ndarray
@@ -147,6 +153,7 @@ class DemoDataset:
     episode_total_indentation_um: np.ndarray
     stack: int = 4
     policy: str = ""
+    force_n: np.ndarray | None = None
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -162,11 +169,12 @@ class DemoDataset:
     @property
     def nbytes(self) -> int:
         """Memory held by the arrays [bytes]."""
-        return sum(getattr(self, f.name).nbytes for f in fields(self) if f.name not in _SCALARS)
+        return sum(a.nbytes for a in self.arrays().values())
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every array by its file key (without the scalars)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in _SCALARS}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in _SCALARS}
+        return {k: v for k, v in out.items() if v is not None}
 
     # ------------------------------------------------------------------ observations
     def frame_episode_start(self, frame_indices: np.ndarray) -> np.ndarray:
@@ -318,6 +326,7 @@ class DemoRecorder:
             "rewards": [],
             "terminated": [],
             "truncated": [],
+            "force_n": [],
             "force": 0.0,
             "indentation": 0.0,
             "success": False,
@@ -352,6 +361,7 @@ class DemoRecorder:
         cur["truncated"].append(bool(truncated))
         cur["frames"].append(np.asarray(frame, dtype=np.uint8))
         cur["states"].append(np.asarray(state, dtype=np.float32))
+        cur["force_n"].append(float(info["force_n"]))
         cur["force"] += float(info["force_n"])
         cur["indentation"] += float(info["indentation_um"])
         cur["success"] = bool(info["is_success"])
@@ -418,6 +428,7 @@ class DemoRecorder:
             ),
             stack=self.stack,
             policy=self.policy,
+            force_n=cat([np.asarray(e["force_n"], dtype=np.float64) for e in eps]),
         )
 
 
@@ -590,14 +601,15 @@ def load_demos(path: str | os.PathLike[str]) -> DemoDataset:
             if missing:
                 raise CellsimError(f"{src} lacks the arrays {', '.join(missing)}")
             arrays = {k: data[k] for k in (*_FRAME_ARRAYS, *_STEP_ARRAYS, *_EPISODE_ARRAYS)}
+            optional = {k: data[k] for k in _OPTIONAL_STEP_ARRAYS if k in data.files}
             stack, policy = int(data["stack"]), str(data["policy"])
     except CellsimError:
         raise
     except (OSError, ValueError, zipfile.BadZipFile, KeyError, EOFError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise CellsimError(f"{src} is not a readable demonstrations file: {first}") from None
-    _validate(arrays, src)
-    return DemoDataset(**arrays, stack=stack, policy=policy)
+    _validate({**arrays, **optional}, src)
+    return DemoDataset(**arrays, **optional, stack=stack, policy=policy)
 
 
 def _validate(arrays: dict[str, np.ndarray], src: Path) -> None:
@@ -609,7 +621,11 @@ def _validate(arrays: dict[str, np.ndarray], src: Path) -> None:
     f, n, e = len(arrays["frames"]), len(arrays["actions"]), len(arrays["episode_start"])
     if arrays["frames"].ndim != 3 or arrays["states"].shape[0] != f:
         raise CellsimError(f"{src}: frames and states do not describe the same instants")
-    if any(len(arrays[k]) != n for k in _STEP_ARRAYS):
+    for key, dtype in _OPTIONAL_STEP_ARRAYS.items():
+        if key in arrays and arrays[key].dtype != np.dtype(dtype):
+            raise CellsimError(f"{src}: {key} has dtype {arrays[key].dtype}, expected {dtype}")
+    steps = (*_STEP_ARRAYS, *(k for k in _OPTIONAL_STEP_ARRAYS if k in arrays))
+    if any(len(arrays[k]) != n for k in steps):
         raise CellsimError(f"{src}: the per-transition arrays differ in length")
     if any(len(arrays[k]) != e for k in _EPISODE_ARRAYS):
         raise CellsimError(f"{src}: the per-episode arrays differ in length")

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from cellsim.errors import CellsimError
+from cellsim.task import RewardWeights
 
 __all__ = [
     "PRESETS",
@@ -108,6 +109,11 @@ class TrainConfig:
     train_frequency: int = _f(1, "env steps between updates in step 2")
     gradient_steps: int = _f(1, "updates each time step 2 trains")
     # --- learning
+    force_weight_scale: float = _f(
+        1.0,
+        "multiplies Eq. 5's force penalty in the training reward only (the agent's and the"
+        " demonstrations' transitions); evaluations and the logged returns keep the paper's",
+    )
     gamma: float = _f(0.99, "discount factor (not in the paper; usual DQN value)")
     learning_rate: float = _f(1e-4, "Adam learning rate (not in the paper)")
     target_update_interval: int = _f(1000, "updates between target-network copies")
@@ -201,6 +207,7 @@ class TrainConfig:
             "margin",
             "time_limit_min",
             "state_delta_scale",
+            "force_weight_scale",
         ):
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
@@ -237,6 +244,15 @@ class TrainConfig:
             "randomize": self.randomize,
             "max_episode_steps": self.max_episode_steps,
         }
+
+    def train_env_kwargs(self) -> dict[str, Any]:
+        """:meth:`env_kwargs` of the env the agent trains in: the force weight rescaled."""
+        kwargs = self.env_kwargs()
+        if self.force_weight_scale != 1.0:
+            kwargs["reward_weights"] = RewardWeights(
+                force_per_n=RewardWeights().force_per_n * self.force_weight_scale
+            )
+        return kwargs
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (tuples as lists), for checkpoints and JSON."""

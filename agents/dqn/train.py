@@ -15,7 +15,10 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    observation; a terminated one (success, out of sight) does not. Each episode's seed is
    logged; with ``replay_failed_fraction`` > 0 a share of the episodes replays the scene of a
    failed one until it is solved (:class:`FailedScenes`). With ``ema_tau`` > 0 the policy is
-   a Polyak average of the online network (:func:`polyak_update`).
+   a Polyak average of the online network (:func:`polyak_update`). With
+   ``force_weight_scale`` ≠ 1 the training env's force penalty (Eq. 5) is multiplied and the
+   demonstrations' rewards re-weighed from their per-step forces; the logged returns, the
+   evaluations and ``best.pt``'s choice keep the paper's reward.
 
 The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
 (:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
@@ -50,6 +53,7 @@ from agents.dqn.schedules import EpsilonSchedule
 from agents.evaluate import episode_seeds, run_episode
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path, atomic_write_text
+from cellsim.task import RewardWeights
 
 __all__ = [
     "FailedScenes",
@@ -174,6 +178,40 @@ def load_demo_arrays(path: str | Path) -> dict[str, np.ndarray]:
     from agents.demos import load_demos
 
     return load_demos(path).arrays()
+
+
+def reweigh_force(
+    data: Mapping[str, np.ndarray], extra_force_per_n: float, source: object = "in memory"
+) -> dict[str, np.ndarray]:
+    """The demonstrations with ``extra_force_per_n × force_n`` added to every reward.
+
+    Parameters
+    ----------
+    data : mapping of str to numpy.ndarray
+        Demonstration arrays with the per-step ``force_n`` [N].
+    extra_force_per_n : float
+        Training force weight minus the paper's [reward per newton].
+    source : object, default "in memory"
+        Where the demonstrations came from, for the error message.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        The same arrays (not copied) but ``rewards``.
+
+    Raises
+    ------
+    CellsimError
+        If the demonstrations lack ``force_n`` (files recorded before it was stored).
+    """
+    if "force_n" not in data:
+        raise CellsimError(
+            f"demonstrations {source} lack per-step forces (force_n), needed for "
+            "force_weight_scale ≠ 1: record them again with cellsim demos"
+        )
+    rewards = np.asarray(data["rewards"], dtype=np.float64)
+    rewards = rewards + float(extra_force_per_n) * np.asarray(data["force_n"], dtype=np.float64)
+    return {**data, "rewards": rewards.astype(np.float32)}
 
 
 def demo_levels(data: Mapping[str, np.ndarray]) -> dict[str, float]:
@@ -312,7 +350,9 @@ def train(
     torch.manual_seed(cfg.seed)
 
     # ---- env, networks, optimizer
-    env = cellsim.make_env(**cfg.env_kwargs())
+    env = cellsim.make_env(**cfg.train_env_kwargs())
+    # training reward − paper's reward per newton of F_I (0 unless force_weight_scale ≠ 1)
+    extra_force_per_n = (cfg.force_weight_scale - 1.0) * RewardWeights().force_per_n
     obs_shape = tuple(env.observation_space.shape)
     n_actions = int(env.action_space.n)
     frame_shape = obs_shape[1:] if cfg.stack > 1 else obs_shape
@@ -345,6 +385,8 @@ def train(
         demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
     if cfg.uses_demos:
         assert demo_data is not None
+        if extra_force_per_n:
+            demo_data = reweigh_force(demo_data, extra_force_per_n, demos)
         try:
             demo_buf = FrameReplay.from_demos(
                 demo_data, cfg.obs_mode, cfg.stack, cfg.gamma, cfg.n_step
@@ -642,7 +684,7 @@ def train(
             replay.add(action, reward, next_obs, terminated, truncated)
             timer.add("store", t0)
             counters["env_steps"] += 1
-            ep["return"] += float(reward)
+            ep["return"] += float(reward) - extra_force_per_n * float(info["force_n"])
             ep["force"] += float(info["force_n"])
             ep["ind"] += float(info["indentation_um"])
             ep["steps"] += 1

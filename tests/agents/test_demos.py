@@ -37,6 +37,21 @@ def test_recorded_episodes_are_those_evaluate_scores(small):
     assert len(small.frames) == n + small.n_episodes  # each frame once
 
 
+def test_per_step_forces_add_up_to_the_episode_totals(small, tmp_path):
+    assert small.force_n is not None and small.force_n.shape == small.actions.shape
+    totals = np.bincount(small.episode, weights=small.force_n, minlength=small.n_episodes)
+    np.testing.assert_allclose(totals, small.episode_total_force_n, rtol=1e-12)
+    assert small.force_n.max() > 0  # the noisy expert presses on the cell
+    # a file recorded before force_n was stored still loads, without it
+    old = tmp_path / "old.npz"
+    arrays = {k: v for k, v in small.arrays().items() if k != "force_n"}
+    np.savez(old, format=np.array(DEMOS_FORMAT), stack=1, policy="x", **arrays)
+    assert load_demos(old).force_n is None and "force_n" not in load_demos(old).arrays()
+    np.savez(old, format=np.array(DEMOS_FORMAT), stack=1, policy="x", **arrays, force_n=[1.0])
+    with pytest.raises(CellsimError, match="per-transition arrays differ in length"):
+        load_demos(old)
+
+
 def test_frames_states_and_stacks_match_a_pixel_env_replay(small):
     """Replaying the recorded actions in stacked pixel and state envs gives the stored views."""
     ep = 1

@@ -11,6 +11,7 @@ from agents.dqn.config import (
     preset,
 )
 from cellsim.errors import CellsimError
+from cellsim.task import RewardWeights
 
 
 def test_paper_preset_is_the_paper():
@@ -49,6 +50,18 @@ def test_overrides_are_coerced_and_validated():
         parse_overrides(["gamma"])
     with pytest.raises(ValueError, match="mlp"):
         cfg.replace(network="paper")
+    with pytest.raises(ValueError, match=r"force_weight_scale = -1\.0: must be ≥ 0"):
+        cfg.replace(force_weight_scale=-1)
+
+
+def test_force_weight_scale_changes_only_the_training_env():
+    cfg = preset("fast", "state")
+    assert "reward_weights" not in cfg.train_env_kwargs()
+    scaled = cfg.replace(force_weight_scale=4)
+    weights = scaled.train_env_kwargs()["reward_weights"]
+    assert weights.force_per_n == pytest.approx(4 * RewardWeights().force_per_n)
+    assert weights.rotation_per_rad == RewardWeights().rotation_per_rad
+    assert "reward_weights" not in scaled.env_kwargs()  # evaluations: the paper's reward
 
 
 def test_variants_set_the_prior_flags():

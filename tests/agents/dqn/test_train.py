@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 import cellsim
+import cellsim.task
 from agents.dqn.checkpoint import load_checkpoint, load_policy
 from agents.dqn.config import preset
 from agents.dqn.logging import read_csv
-from agents.dqn.train import train
+from agents.dqn.train import reweigh_force, train
 from agents.evaluate import evaluate
 from cellsim.errors import CellsimError
 
@@ -239,3 +240,42 @@ def test_polyak_average_is_the_policy(tmp_path, expert_demos):
     assert "policy" not in load_checkpoint(
         train(tiny(), tmp_path / "plain", demos=expert_demos).checkpoint
     )
+
+
+def test_reweigh_force_adds_the_extra_weight_times_each_steps_force():
+    data = {"rewards": np.array([1.0, -0.5], np.float32), "force_n": np.array([0.0, 2e-6])}
+    got = reweigh_force(data, -150_000.0)
+    np.testing.assert_allclose(got["rewards"], [1.0, -0.5 - 0.3], rtol=1e-6)
+    assert got["rewards"].dtype == np.float32 and data["rewards"][1] == -0.5  # not in place
+    with pytest.raises(CellsimError, match="lack per-step forces"):
+        reweigh_force({"rewards": data["rewards"]}, -1.0, "old.npz")
+
+
+def test_force_weight_scale_logs_the_papers_returns(tmp_path, monkeypatch):
+    # the tip starts touching the cell and every action is random, with no update before the
+    # end: both runs take the same actions, so the logged returns (Eq. 5 with the paper's
+    # weights) must agree although one run trains on a force penalty 4× the paper's
+    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (64.0, 66.0))
+    monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (-5.0, 5.0))
+    kw = dict(
+        prior_step1=False,
+        prior_step2=False,
+        epsilon_start=1.0,
+        epsilon_end=1.0,
+        learning_starts=10**6,
+        train_env_steps=0,
+        train_episodes=3,
+        max_episode_steps=80,
+        eval_interval_episodes=0,
+        replay_failed_fraction=0.0,
+    )
+    paper = read_csv(train(tiny(**kw), tmp_path / "a").out_dir / "episodes.csv")
+    scaled = read_csv(
+        train(tiny(force_weight_scale=4.0, **kw), tmp_path / "b").out_dir / "episodes.csv"
+    )
+    assert sum(float(r["total_force_n"]) for r in paper) > 0  # the runs did press on the cell
+    for a, b in zip(paper, scaled, strict=True):
+        assert a["total_force_n"] == b["total_force_n"]
+        assert float(b["return"]) == pytest.approx(float(a["return"]), abs=1e-9)
+    cfg = load_checkpoint(tmp_path / "b" / "model.pt")["config"]
+    assert cfg["force_weight_scale"] == 4.0
