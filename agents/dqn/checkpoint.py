@@ -13,6 +13,8 @@ key            content
 ``network``    state dict of the online Q-network
 ``policy``     state dict of the Polyak-averaged network (only with ``ema_tau`` > 0); when
                present it is the checkpoint's policy (:func:`load_policy`)
+``ensemble``   list of state dicts (only in ``best.pt`` with ``ensemble_size`` > 1): the
+               snapshot ensemble whose mean Q-values are the checkpoint's policy
 ``target``     state dict of the target network
 ``optimizer``  state dict of Adam
 ``counters``   ``phase`` ("pretrain", "interact" or "done"), ``updates``, ``pretrain_updates``,
@@ -36,7 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.dqn.networks import make_network
+from agents.dqn.networks import QEnsemble, make_network
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path
 
@@ -118,6 +120,11 @@ def build_network(checkpoint: Mapping[str, Any], key: str = "network") -> nn.Mod
         If the stored weights do not fit the architecture the checkpoint's config names.
     """
     cfg, spec = checkpoint["config"], checkpoint["env_spec"]
+    if key == "ensemble":
+        members = checkpoint["ensemble"]
+        if not isinstance(members, list) or not members:
+            raise CellsimError("checkpoint's ensemble is not a list of networks")
+        return QEnsemble([build_network({**checkpoint, "member": m}, "member") for m in members])
     try:
         net = make_network(
             cfg["network"],
@@ -212,6 +219,10 @@ def load_policy(
 ) -> DQNPolicy:
     """Load the greedy policy of a DQN checkpoint.
 
+    The policy is the checkpoint's snapshot ensemble if it holds one (``best.pt`` of a run
+    with ``ensemble_size`` > 1), else its Polyak-averaged network (``ema_tau`` > 0), else its
+    online network.
+
     Parameters
     ----------
     path_or_bytes : path or bytes
@@ -234,7 +245,8 @@ def load_policy(
     if not 0.0 <= float(epsilon) <= 1.0:
         raise CellsimError(f"epsilon = {epsilon!r} must be in [0, 1]")
     ckpt = load_checkpoint(path_or_bytes)
-    net = build_network(ckpt, "policy" if "policy" in ckpt else "network")
+    key = next(k for k in ("ensemble", "policy", "network") if k in ckpt)
+    net = build_network(ckpt, key)
     spec = ckpt["env_spec"]
     name = "dqn" if isinstance(path_or_bytes, bytes) else f"dqn:{Path(path_or_bytes).name}"
     try:

@@ -140,6 +140,11 @@ class TrainConfig:
     # --- greedy evaluation during step 2 (keeps the best network as best.pt)
     eval_interval_episodes: int = _f(0, "step 2 episodes between greedy evaluations; 0 = off")
     eval_episodes: int = _f(30, "episodes of each greedy evaluation (fixed held-out seeds)")
+    ensemble_size: int = _f(
+        1,
+        "networks whose mean Q-values best.pt acts on at the end of step 2: the final one and"
+        " the best-evaluated ones before it (a snapshot ensemble); 1 = the single best network",
+    )
     # --- run
     seed: int = _f(0, "seed of the run (network init, sampling, exploration, episodes)")
     torch_threads: int = _f(1, "CPU threads for torch (1 is fastest on a shared 2-core CPU)")
@@ -171,6 +176,7 @@ class TrainConfig:
             "torch_threads",
             "checkpoint_interval",
             "log_interval",
+            "ensemble_size",
         ):
             need(getattr(self, name) >= 1, name, "must be ≥ 1")
         for name in (

@@ -23,6 +23,7 @@ __all__ = [
     "MLPQNetwork",
     "NatureQNetwork",
     "PaperQNetwork",
+    "QEnsemble",
     "make_network",
 ]
 
@@ -216,6 +217,30 @@ NETWORKS: dict[str, Callable[..., nn.Module]] = {
 
 PIXEL_NETWORKS = frozenset({"paper", "nature"})
 """Names of the networks that read image stacks."""
+
+
+class QEnsemble(nn.Module):
+    """Mean of the Q-values of several networks of one architecture (a snapshot ensemble).
+
+    Networks saved at different times of one run err differently; the greedy policy of their
+    mean falls into fewer of the loops a single network's small value errors cause (Huang et
+    al. 2017, "Snapshot ensembles").
+
+    Parameters
+    ----------
+    members : sequence of torch.nn.Module
+        The networks, each mapping a batch of observations to ``(B, n_actions)``.
+    """
+
+    def __init__(self, members: Sequence[nn.Module]) -> None:
+        super().__init__()
+        if not members:
+            raise ValueError("QEnsemble needs at least one network")
+        self.members = nn.ModuleList(members)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, n_actions)``: the members' Q-values averaged."""
+        return torch.stack([m(obs) for m in self.members]).mean(dim=0)
 
 
 def make_network(

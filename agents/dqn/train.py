@@ -320,6 +320,7 @@ def train(
     out = Path(out_dir)
     ckpt_path = out / "model.pt"
     best_path = out / "best.pt"
+    snapshots_path = out / "snapshots.pt"  # the ensemble's candidates (ensemble_size > 1)
     replay_path = out / "replay.npz"
     ckpt: dict[str, Any] | None = None
     if resume:
@@ -403,6 +404,7 @@ def train(
     )
 
     failed_scenes = FailedScenes(cfg.replay_failed_fraction, cfg.failed_scenes_kept)
+    snapshots: list[dict[str, Any]] = []  # the best evaluated networks (ensemble_size > 1)
     counters = {"phase": "pretrain", "updates": 0, "pretrain_updates": 0, "env_steps": 0,
                 "episodes": 0, "wall_s": 0.0, "evals": 0, "best_success": -1.0,
                 "best_return": -math.inf, "best_episode": -1}  # fmt: skip
@@ -421,6 +423,14 @@ def train(
             raise CellsimError(f"{ckpt_path} does not match this run: {exc}") from None
         counters.update(ckpt["counters"])
         failed_scenes.load(ckpt.get("failed_scenes", ()))
+        if cfg.ensemble_size > 1 and snapshots_path.is_file():
+            try:
+                snapshots.extend(torch.load(snapshots_path, weights_only=True)["snapshots"])
+            except Exception as exc:  # the unpickler raises many types on garbage
+                raise CellsimError(
+                    f"{snapshots_path} is not readable ({type(exc).__name__}): delete it to"
+                    " resume without the ensemble's earlier candidates"
+                ) from None
         if best_path.is_file():  # best.pt may be newer than the last checkpoint: never lose it
             kept = load_checkpoint(best_path)["counters"]
             for key in ("best_success", "best_return", "best_episode"):
@@ -487,6 +497,24 @@ def train(
     eval_env = None
     eval_seeds = episode_seeds(EVAL_SEED_ROOT + cfg.seed, cfg.eval_episodes)
 
+    def keep_snapshot(success: float, mean_return: float) -> None:
+        """Keep the evaluated network if it is among the ``ensemble_size`` best so far."""
+        entry = {
+            "success": success,
+            "return": mean_return,
+            "episode": counters["episodes"],
+            "update": counters["updates"],
+            "network": {k: v.detach().clone() for k, v in policy_net.state_dict().items()},
+        }
+        ranked = sorted(
+            [*snapshots, entry], key=lambda e: (e["success"], e["return"]), reverse=True
+        )
+        if not any(e is entry for e in ranked[: cfg.ensemble_size]):
+            return
+        snapshots[:] = ranked[: cfg.ensemble_size]
+        with atomic_path(snapshots_path) as tmp:
+            torch.save({"format": CHECKPOINT_FORMAT, "snapshots": snapshots}, tmp)
+
     def greedy_evaluation() -> None:
         """Play the held-out episodes greedily; keep the best network so far as best.pt."""
         nonlocal eval_env
@@ -499,6 +527,8 @@ def train(
         success = sum(e.success for e in played) / len(played)
         mean_return = math.fsum(e.ret for e in played) / len(played)
         counters["evals"] += 1
+        if cfg.ensemble_size > 1:
+            keep_snapshot(success, mean_return)
         best = (counters["best_success"], counters["best_return"])
         improved = (success, mean_return) > best
         if improved:
@@ -744,6 +774,16 @@ def train(
         bar.close()
     if cfg.eval_interval_episodes and counters["phase"] == "interact":
         greedy_evaluation()  # the final network competes too
+    if cfg.ensemble_size > 1 and snapshots and counters["phase"] == "interact":
+        # the final network and the best-evaluated ones before it, the final one first
+        before = [e for e in snapshots if e["update"] != counters["updates"]]
+        members = [policy_net.state_dict(), *(e["network"] for e in before)]
+        members = members[: cfg.ensemble_size]
+        save_checkpoint(best_path, {**network_checkpoint(), "ensemble": members})
+        say(
+            f"best.pt: ensemble of the final network and those of episodes "
+            f"{', '.join(str(e['episode']) for e in before[: len(members) - 1])}"
+        )
     counters["phase"] = "done"
     save()
     logger.close()

@@ -279,3 +279,44 @@ def test_force_weight_scale_logs_the_papers_returns(tmp_path, monkeypatch):
         assert float(b["return"]) == pytest.approx(float(a["return"]), abs=1e-9)
     cfg = load_checkpoint(tmp_path / "b" / "model.pt")["config"]
     assert cfg["force_weight_scale"] == 4.0
+
+
+def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
+    tmp_path, expert_demos
+):
+    import torch
+
+    from agents.dqn.checkpoint import build_network
+
+    cfg = tiny(
+        eval_interval_episodes=1,
+        eval_episodes=2,
+        train_env_steps=1200,
+        max_episode_steps=100,
+        seed=3,
+        ensemble_size=3,
+    )
+    train(cfg, tmp_path / "run", demos=expert_demos)
+    rows = read_csv(tmp_path / "run" / "evaluations.csv")
+    assert len(rows) >= 4
+    best = load_checkpoint(tmp_path / "run" / "best.pt")
+    members = best["ensemble"]
+    assert len(members) == 3
+    final = load_checkpoint(tmp_path / "run" / "model.pt")["network"]
+    assert all(torch.equal(members[0][k], final[k]) for k in final)  # the final network first
+    # the candidates kept are the three best evaluations (success, then return)
+    snaps = torch.load(tmp_path / "run" / "snapshots.pt", weights_only=True)["snapshots"]
+    scores = sorted(((float(r["success"]), float(r["return"])) for r in rows), reverse=True)
+    kept = [x for e in snaps for x in (e["success"], e["return"])]
+    assert kept == pytest.approx([x for score in scores[:3] for x in score])
+    others = [e["network"] for e in snaps if e["update"] != int(rows[-1]["update"])][:2]
+    for got, want in zip(members[1:], others, strict=True):
+        assert all(torch.equal(got[k], want[k]) for k in want)
+    # the policy acts on the members' mean Q-values
+    policy = load_policy(tmp_path / "run" / "best.pt", threads=None)
+    obs, _ = cellsim.make_env(**cfg.env_kwargs()).reset(seed=5)
+    nets = [build_network({**best, "network": m}) for m in members]
+    with torch.no_grad():
+        q = torch.stack([n(torch.as_tensor(obs)[None])[0] for n in nets]).mean(0).numpy()
+    np.testing.assert_allclose(policy.q_values(obs), q, rtol=1e-6)
+    assert not np.allclose(q, nets[0](torch.as_tensor(obs)[None])[0].detach().numpy())
