@@ -405,6 +405,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "batch_size": 512,
             "eval_interval_episodes": 50,
             "eval_episodes": 50,
+            # best.pt acts on the mean Q-values of the final and the best-evaluated networks:
+            # fewer loops (the two networks' values err differently)
+            "ensemble_size": 2,
+            # Eq. 5's force term is ≈ 1% of a return: 10× in training presses ≈ 40% less
+            "force_weight_scale": 10.0,
             "target_update_interval": 500,
             "buffer_size": 100_000,
             "time_limit_min": 10.0,

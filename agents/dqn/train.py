@@ -18,7 +18,10 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    a Polyak average of the online network (:func:`polyak_update`). With
    ``force_weight_scale`` ≠ 1 the training env's force penalty (Eq. 5) is multiplied and the
    demonstrations' rewards re-weighed from their per-step forces; the logged returns, the
-   evaluations and ``best.pt``'s choice keep the paper's reward.
+   evaluations and ``best.pt``'s choice keep the paper's reward. With ``ensemble_size`` N > 1
+   the N best-evaluated networks are kept (``DIR/snapshots.pt``) and at the end ``best.pt``
+   becomes a snapshot ensemble: the final network and the N − 1 best before it, acting on
+   their mean Q-values (:class:`agents.dqn.networks.QEnsemble`).
 
 The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
 (:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
@@ -774,16 +777,15 @@ def train(
         bar.close()
     if cfg.eval_interval_episodes and counters["phase"] == "interact":
         greedy_evaluation()  # the final network competes too
+    ensemble_episodes: list[int] = []
     if cfg.ensemble_size > 1 and snapshots and counters["phase"] == "interact":
         # the final network and the best-evaluated ones before it, the final one first
         before = [e for e in snapshots if e["update"] != counters["updates"]]
         members = [policy_net.state_dict(), *(e["network"] for e in before)]
         members = members[: cfg.ensemble_size]
         save_checkpoint(best_path, {**network_checkpoint(), "ensemble": members})
-        say(
-            f"best.pt: ensemble of the final network and those of episodes "
-            f"{', '.join(str(e['episode']) for e in before[: len(members) - 1])}"
-        )
+        ensemble_episodes = [counters["episodes"], *(e["episode"] for e in before)]
+        ensemble_episodes = ensemble_episodes[: len(members)]
     counters["phase"] = "done"
     save()
     logger.close()
@@ -792,6 +794,8 @@ def train(
         eval_env.close()
 
     summary = _summary(cfg, counters, timer.totals, recent, stopped_by_time)
+    if ensemble_episodes:
+        summary["ensemble_episodes"] = ensemble_episodes  # the final network's first
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     say(
         f"done: {counters['episodes']} episodes, {counters['env_steps']} env steps, "

@@ -156,10 +156,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"checkpoint: {result.checkpoint}")
         if result.policy_path != result.checkpoint:
             c = s["counters"]
-            print(
-                f"best:       {result.policy_path} (greedy success {c['best_success']:.0%} on the "
-                f"held-out evaluation episodes, after training episode {c['best_episode']})"
-            )
+            members = s.get("ensemble_episodes")
+            if members:
+                print(
+                    f"best:       {result.policy_path} (mean Q-values of {len(members)} networks:"
+                    f" the final one and those of training episodes "
+                    f"{', '.join(map(str, members[1:]))}; best greedy success "
+                    f"{c['best_success']:.0%} on the held-out evaluation episodes)"
+                )
+            else:
+                print(
+                    f"best:       {result.policy_path} (greedy success {c['best_success']:.0%} on"
+                    " the held-out evaluation episodes, after training episode"
+                    f" {c['best_episode']})"
+                )
         print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
         print(f"success rate over the last 100 training episodes: {shown}")
         print(f"evaluate with: cellsim evaluate --policy {result.policy_path} --episodes 1000")

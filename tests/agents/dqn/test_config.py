@@ -55,8 +55,9 @@ def test_overrides_are_coerced_and_validated():
 
 
 def test_force_weight_scale_changes_only_the_training_env():
-    cfg = preset("fast", "state")
-    assert "reward_weights" not in cfg.train_env_kwargs()
+    cfg = preset("paper", "state")
+    assert cfg.force_weight_scale == 1.0 and "reward_weights" not in cfg.train_env_kwargs()
+    assert preset("fast", "state").force_weight_scale == 10.0
     scaled = cfg.replace(force_weight_scale=4)
     weights = scaled.train_env_kwargs()["reward_weights"]
     assert weights.force_per_n == pytest.approx(4 * RewardWeights().force_per_n)

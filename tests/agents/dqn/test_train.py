@@ -114,7 +114,12 @@ def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos, ema_ta
     from agents.evaluate import episode_seeds, run_episode
 
     cfg = tiny(
-        eval_interval_episodes=1, eval_episodes=2, train_env_steps=1200, seed=3, ema_tau=ema_tau
+        eval_interval_episodes=1,
+        eval_episodes=2,
+        train_env_steps=1200,
+        seed=3,
+        ema_tau=ema_tau,
+        ensemble_size=1,  # best.pt: the single best network
     )
     result = train(cfg, tmp_path / "run", demos=expert_demos)
     rows = read_csv(tmp_path / "run" / "evaluations.csv")
@@ -296,7 +301,7 @@ def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
         seed=3,
         ensemble_size=3,
     )
-    train(cfg, tmp_path / "run", demos=expert_demos)
+    result = train(cfg, tmp_path / "run", demos=expert_demos)
     rows = read_csv(tmp_path / "run" / "evaluations.csv")
     assert len(rows) >= 4
     best = load_checkpoint(tmp_path / "run" / "best.pt")
@@ -312,6 +317,8 @@ def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
     others = [e["network"] for e in snaps if e["update"] != int(rows[-1]["update"])][:2]
     for got, want in zip(members[1:], others, strict=True):
         assert all(torch.equal(got[k], want[k]) for k in want)
+    episodes = result.summary["ensemble_episodes"]
+    assert episodes[0] == result.summary["counters"]["episodes"] and len(episodes) == 3
     # the policy acts on the members' mean Q-values
     policy = load_policy(tmp_path / "run" / "best.pt", threads=None)
     obs, _ = cellsim.make_env(**cfg.env_kwargs()).reset(seed=5)
