@@ -210,7 +210,8 @@ def reweigh_force(
     if "force_n" not in data:
         raise CellsimError(
             f"demonstrations {source} lack per-step forces (force_n), needed for "
-            "force_weight_scale ≠ 1: record them again with cellsim demos"
+            "force_weight_scale ≠ 1: record them again with cellsim demos, or train with"
+            " --set force_weight_scale=1"
         )
     rewards = np.asarray(data["rewards"], dtype=np.float64)
     rewards = rewards + float(extra_force_per_n) * np.asarray(data["force_n"], dtype=np.float64)
