@@ -147,3 +147,23 @@ def test_help_params_lists_the_parameters(capsys):
     assert main(["train", "--help-params"]) == 0
     out = capsys.readouterr().out
     assert "demo_fraction" in out and "epsilon_anneal_frames" in out
+
+
+def test_train_names_the_ensembles_members(tmp_path, demos, capsys):
+    out = tmp_path / "run"
+    code = main([
+        "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--demos", str(demos),
+        "--quiet", *TINY, "--set", "pretrain_updates=20", "--set", "train_env_steps=600",
+        "--set", "max_episode_steps=100", "--set", "eval_interval_episodes=1",
+        "--set", "ensemble_size=2",
+    ])  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    final, other = summary["ensemble_episodes"]
+    assert final == summary["counters"]["episodes"]
+    assert (
+        f"best:       {out / 'best.pt'} (mean Q-values of 2 networks: the final one and the"
+        f" best-evaluated after training episode(s) {other};"
+    ) in printed
+    assert len(load_checkpoint(out / "best.pt")["ensemble"]) == 2
