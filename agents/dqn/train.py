@@ -391,7 +391,8 @@ def train(
     if cfg.uses_demos:
         assert demo_data is not None
         if extra_force_per_n:
-            demo_data = reweigh_force(demo_data, extra_force_per_n, demos)
+            source = demos if isinstance(demos, str | Path) else "in memory"
+            demo_data = reweigh_force(demo_data, extra_force_per_n, source)
         try:
             demo_buf = FrameReplay.from_demos(
                 demo_data, cfg.obs_mode, cfg.stack, cfg.gamma, cfg.n_step
