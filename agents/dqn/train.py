@@ -504,6 +504,9 @@ def train(
 
     def keep_snapshot(success: float, mean_return: float) -> None:
         """Keep the evaluated network if it is among the ``ensemble_size`` best so far."""
+        scores = [(e["success"], e["return"]) for e in snapshots]
+        if len(snapshots) >= cfg.ensemble_size and (success, mean_return) <= min(scores):
+            return  # ties go to the older network; nothing to copy
         entry = {
             "success": success,
             "return": mean_return,
@@ -514,8 +517,6 @@ def train(
         ranked = sorted(
             [*snapshots, entry], key=lambda e: (e["success"], e["return"]), reverse=True
         )
-        if not any(e is entry for e in ranked[: cfg.ensemble_size]):
-            return
         snapshots[:] = ranked[: cfg.ensemble_size]
         with atomic_path(snapshots_path) as tmp:
             torch.save({"format": CHECKPOINT_FORMAT, "snapshots": snapshots}, tmp)

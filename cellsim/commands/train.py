@@ -158,15 +158,13 @@ def run(args: argparse.Namespace) -> int:
             c = s["counters"]
             members = s.get("ensemble_episodes")
             if members:
-                others = ", ".join(map(str, members[1:]))
-                what = (
-                    "the final network"
-                    if len(members) == 1
-                    else (
+                what = "the final network"
+                if len(members) > 1:
+                    others = ", ".join(map(str, members[1:]))
+                    what = (
                         f"mean Q-values of {len(members)} networks: the final one and the"
                         f" best-evaluated after training episode(s) {others}"
                     )
-                )
                 print(
                     f"best:       {result.policy_path} ({what}; best greedy success "
                     f"{c['best_success']:.0%} on the held-out evaluation episodes)"
