@@ -11,6 +11,7 @@ is made, so the physics core stays free of gymnasium, torch and OpenCV.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from gymnasium.envs.registration import register, registry
@@ -52,5 +53,11 @@ def make_env(stack: int = 4, **kwargs: Any) -> Any:
 
     if int(stack) < 1:
         raise ValueError(f"stack = {stack!r} must be ≥ 1")
-    env = gym.make(ENV_ID, **kwargs)
+    spec = gym.spec(ENV_ID)
+    if "max_episode_steps" in kwargs:
+        # gym.make keeps a max_episode_steps argument for its own TimeLimit wrapper and does
+        # not pass it on; the env counts its steps itself, so it goes in through the spec
+        steps = kwargs.pop("max_episode_steps")
+        spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_episode_steps": steps})
+    env = gym.make(spec, **kwargs)
     return FrameStackObservation(env, int(stack)) if int(stack) > 1 else env

@@ -147,7 +147,10 @@ class CellRotationEnv(gym.Env):
     randomize=True, reward_weights=None, max_episode_steps=500, preset=None)``: ``ranges`` a
     :class:`cellsim.params.ParamRanges` or ``{field: (low, high)}``; ``preset`` a species preset
     name or TOML path (its nominal values and ranges); ``reward_weights`` a
-    :class:`cellsim.task.RewardWeights` or a dict of its fields.
+    :class:`cellsim.task.RewardWeights` or a dict of its fields. ``gymnasium.make`` keeps a
+    ``max_episode_steps`` argument for its own ``TimeLimit`` wrapper and does not pass it on, so
+    it can shorten the episodes but not lengthen them past the env's 500: set a longer limit with
+    ``cellsim.make_env(max_episode_steps=...)`` or ``CellRotationEnv(max_episode_steps=...)``.
 
     ## Version History
     * v0: initial version, following the paper.

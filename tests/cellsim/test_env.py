@@ -252,6 +252,17 @@ def test_timeout_at_500_steps_with_penalty():
     assert r == pytest.approx(-2.01)
 
 
+def test_make_env_passes_a_longer_step_limit_to_the_env():
+    # gym.make keeps max_episode_steps for its own TimeLimit; the env's own counter must get it
+    env = cellsim.make_env(stack=1, obs_mode="state", max_episode_steps=520)
+    env.reset(seed=0, options={"polar_angle_deg": 90.0, "pipette_tip_um": (150.0, 0.0)})
+    assert env.unwrapped.task.max_episode_steps == 520
+    for k in range(1, 521):
+        *_, term, trunc, info = env.step(0)
+        assert not term and trunc == (k == 520), k
+    assert info["reward_terms"]["fail"] == -2.0
+
+
 def test_custom_reward_weights():
     env = fixed_env(90.0, (170.0, 0.0), reward_weights={"time": -1.0, "approach_per_um": 0.0})
     _, r, *_ = env.step(3)
