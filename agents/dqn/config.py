@@ -13,8 +13,9 @@ and the paper's value. Presets:
   Double DQN, the DQfD margin loss, a shorter step 1, fewer and — for state observations —
   larger updates per env step, demonstrations from the probing expert, a decaying learning rate
   and the best greedy network kept as ``best.pt``; for state observations also 1,000
-  demonstration episodes, failed scenes replayed in 30% of the episodes, advantage-learning
-  targets and a discount of 0.98).
+  demonstration episodes, half the episodes drawn among the scenes that start far from the
+  target, failed scenes replayed in 30% of the others, advantage-learning targets and a
+  discount of 0.98).
 
 A configuration is built as preset → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).
@@ -105,6 +106,14 @@ class TrainConfig:
         "share of step 2 episodes that replay the scene of a failed training episode not yet"
         " solved (same seed: cell, mechanics, start); 0 = off, every episode new (the paper)",
     )
+    hard_start_fraction: float = _f(
+        0.0,
+        "share of step 2 episodes that are new scenes whose polar body starts at least"
+        " hard_start_deg from three o'clock (episode seeds redrawn until one does); the other"
+        " episodes are drawn as without it (replay_failed_fraction of them replay a failure);"
+        " 0 = off",
+    )
+    hard_start_deg: float = _f(110.0, "hard_start_fraction: the least starting distance [deg]")
     failed_scenes_kept: int = _f(200, "most recent failed scenes kept for replay_failed_fraction")
     train_frequency: int = _f(1, "env steps between updates in step 2")
     gradient_steps: int = _f(1, "updates each time step 2 trains")
@@ -194,12 +203,14 @@ class TrainConfig:
         need(self.eval_episodes >= 1, "eval_episodes", "must be ≥ 1")
         need(0.0 < self.lr_end_fraction <= 1.0, "lr_end_fraction", "must be in (0, 1]")
         need(self.buffer_size >= 2, "buffer_size", "must be ≥ 2")
+        need(0.0 <= self.hard_start_deg < 180.0, "hard_start_deg", "must be in [0, 180)")
         for name in (
             "epsilon_start",
             "epsilon_end",
             "demo_fraction",
             "gamma",
             "replay_failed_fraction",
+            "hard_start_fraction",
             "ema_tau",
             "advantage_alpha",
         ):
@@ -398,6 +409,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             # failed scenes in 30% of the episodes (with edge_margin: 89.6% mean over 5 seeds in
             # 10 min, against 83.2% over 4 runs without replay)
             "replay_failed_fraction": 0.3,
+            # every failure starts > 110° away (a third of the scenes): half of the episodes
+            # are new scenes drawn from those (the failures' replay: 30% of the other half)
+            "hard_start_fraction": 0.5,
             "demo_episodes": 1000,  # when --demos is omitted: ≈ 1 min of probing-expert play
             # the update, not the env, is the cost: large batches every 8 env steps see 8× more
             # episodes than one small batch per step in the same time (68% → 87% in 10 min)

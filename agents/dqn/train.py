@@ -14,11 +14,14 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    ``epsilon_anneal_frames`` frames. A truncated episode (step limit) bootstraps from its final
    observation; a terminated one (success, out of sight) does not. Each episode's seed is
    logged; with ``replay_failed_fraction`` > 0 a share of the episodes replays the scene of a
-   failed one until it is solved (:class:`FailedScenes`). With ``ema_tau`` > 0 the policy is
-   a Polyak average of the online network (:func:`polyak_update`). With
-   ``force_weight_scale`` ≠ 1 the training env's force penalty (Eq. 5) is multiplied and the
-   demonstrations' rewards re-weighed from their per-step forces; the logged returns, the
-   evaluations and ``best.pt``'s choice keep the paper's reward. With ``ensemble_size`` N > 1
+   failed one until it is solved (:class:`FailedScenes`); with ``hard_start_fraction`` > 0
+   that share of the episodes are new scenes whose polar body starts at least
+   ``hard_start_deg`` from three o'clock (the seed redrawn until one does), where the
+   failures are. With ``ema_tau`` > 0 the policy is a Polyak average of the online network
+   (:func:`polyak_update`). With ``force_weight_scale`` ≠ 1 the training env's force penalty
+   (Eq. 5) is multiplied and the demonstrations' rewards re-weighed from their per-step
+   forces; the logged returns, the evaluations and ``best.pt``'s choice keep the paper's
+   reward. With ``ensemble_size`` N > 1
    the N best-evaluated networks are kept (``DIR/snapshots.pt``) and at the end ``best.pt``
    becomes a snapshot ensemble: the final network and the N − 1 best before it, acting on
    their mean Q-values (:class:`agents.dqn.networks.QEnsemble`).
@@ -691,8 +694,15 @@ def train(
         last_bar = time.perf_counter()
 
         def new_episode() -> tuple[np.ndarray, int]:
-            seed = failed_scenes.draw(rng)
-            obs, _ = env.reset(seed=seed)
+            if cfg.hard_start_fraction > 0 and rng.random() < cfg.hard_start_fraction:
+                while True:  # a new scene that starts far from the target (≈ 2.5 draws at 110°)
+                    seed = int(rng.integers(2**31))
+                    obs, info = env.reset(seed=seed)
+                    if abs(info["polar_angle_deg"]) >= cfg.hard_start_deg:
+                        break
+            else:
+                seed = failed_scenes.draw(rng)
+                obs, _ = env.reset(seed=seed)
             replay.start_episode(obs)
             return obs, seed
 

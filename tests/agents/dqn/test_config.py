@@ -21,6 +21,10 @@ def test_paper_preset_is_the_paper():
     assert (cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_frames) == (0.2, 1e-4, 200_000)
     assert cfg.train_episodes == 9000 and cfg.variant == "both"
     assert not cfg.double_dqn and cfg.n_step == 1 and cfg.margin_weight == 0.0
+    # every episode a new scene drawn as the env draws it
+    assert cfg.hard_start_fraction == 0.0 and cfg.replay_failed_fraction == 0.0
+    assert preset("paper", "state").hard_start_fraction == 0.0
+    assert preset("fast", "state").hard_start_fraction == 0.5
 
 
 @pytest.mark.parametrize("name", ["paper", "fast"])

@@ -179,7 +179,12 @@ def test_resume_never_replaces_a_newer_best_network_with_a_worse_one(tmp_path, e
 
 def test_failed_scenes_are_replayed_until_solved(tmp_path):
     # 15-step episodes never rotate the cell: every episode fails
-    base = {"prior_step1": False, "prior_step2": False, "max_episode_steps": 15}
+    base = {
+        "prior_step1": False,
+        "prior_step2": False,
+        "max_episode_steps": 15,
+        "hard_start_fraction": 0.0,  # every episode a replay or a new scene of any start
+    }
     cfg = tiny(**base, train_env_steps=300, replay_failed_fraction=1.0, failed_scenes_kept=3)
     train(cfg, tmp_path / "replay")
     seeds = [int(r["seed"]) for r in read_csv(tmp_path / "replay" / "episodes.csv")]
@@ -191,6 +196,25 @@ def test_failed_scenes_are_replayed_until_solved(tmp_path):
     train(tiny(**base, train_env_steps=300, replay_failed_fraction=0.0), tmp_path / "fresh")
     fresh = [int(r["seed"]) for r in read_csv(tmp_path / "fresh" / "episodes.csv")]
     assert len(set(fresh)) == len(fresh) == 20
+
+
+def test_hard_starts_draw_scenes_far_from_the_target(tmp_path):
+    # every episode's logged seed rebuilds its scene: with hard_start_fraction = 1 each starts
+    # at least hard_start_deg from three o'clock, without it some start nearer
+    base = {"prior_step1": False, "prior_step2": False, "max_episode_steps": 15}
+    env = cellsim.make_env(stack=1, obs_mode="state")
+
+    def starts(run):
+        rows = read_csv(tmp_path / run / "episodes.csv")
+        return [abs(env.reset(seed=int(r["seed"]))[1]["polar_angle_deg"]) for r in rows]
+
+    train(tiny(**base, hard_start_fraction=1.0, hard_start_deg=150.0), tmp_path / "hard")
+    hard = starts("hard")
+    assert len(hard) == 26 and min(hard) >= 150.0
+    train(tiny(**base, hard_start_fraction=0.0), tmp_path / "any")
+    assert min(starts("any")) < 150.0
+    with pytest.raises(ValueError, match=r"hard_start_deg = 180\.0: must be in \[0, 180\)"):
+        tiny(hard_start_deg=180.0)
 
 
 def test_failed_scene_bookkeeping():
