@@ -145,9 +145,10 @@ class TaskStep(NamedTuple):
     truncated : bool
         The step limit was reached without success.
     is_success : bool
-        The polar body is within the tolerance of three o'clock.
+        The polar body is within the tolerance of three o'clock and the tip still in the field
+        of view.
     out_of_sight : bool
-        The tip left the field of view.
+        The tip left the field of view (a failure, whatever the polar body did on that step).
     """
 
     move: MoveResult
@@ -238,8 +239,10 @@ class CellRotationTask:
         move = world.move(dx, dy)
         self.steps += 1
         err = _target_error_rad(move.polar_angle_rad)
-        success = err <= math.radians(SUCCESS_TOLERANCE_DEG)
         out_of_sight = not in_field_of_view(move.tip_um)
+        # the paper: a pipette that moves out of sight fails the task, even on the step that
+        # brings the polar body within the tolerance
+        success = err <= math.radians(SUCCESS_TOLERANCE_DEG) and not out_of_sight
         terminated = success or out_of_sight
         truncated = not terminated and self.steps >= self.max_episode_steps
         w = self.weights

@@ -241,6 +241,23 @@ def test_out_of_sight_fails():
     assert r == pytest.approx(-2.0 - 0.01 - 0.1)  # also 1 µm of retreat
 
 
+def test_leaving_the_field_of_view_fails_even_on_the_step_that_reaches_the_target(monkeypatch):
+    # the paper: moving out of sight fails the task. With a tolerance that takes in the polar
+    # body wherever it is, the step that leaves the field of view is a failure, not a success
+    x1 = FIELD_OF_VIEW_UM[2]
+    env = fixed_env(90.0, (x1, 0.0))
+    monkeypatch.setattr(cellsim.task, "SUCCESS_TOLERANCE_DEG", 180.0)
+    _, r, term, trunc, info = env.step(4)
+    assert term and not trunc and info["out_of_sight"] and not info["is_success"]
+    assert info["reward_terms"]["success"] == 0.0 and info["reward_terms"]["fail"] == -2.0
+    assert r == pytest.approx(-2.0 - 0.01 - 0.1)  # no +20
+    # the same tolerance inside the field of view: a success
+    env = fixed_env(90.0, (150.0, 0.0))
+    *_, term, _, info = env.step(0)
+    assert term and info["is_success"] and not info["out_of_sight"]
+    assert info["reward_terms"]["success"] == 20.0
+
+
 def test_timeout_at_500_steps_with_penalty():
     env = fixed_env(90.0, (150.0, 0.0))
     for k in range(1, 501):
