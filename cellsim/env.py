@@ -139,8 +139,8 @@ class CellRotationEnv(gym.Env):
     ## Episode End
     Terminated on success (polar body within 5° of three o'clock) or when the tip leaves the field
     of view (a failure, even on the step that brings the polar body into the target); truncated
-    after ``max_episode_steps`` (500) steps, counted by the env itself, with the
-    failure penalty included in that step's reward. Moves into the holding pipette are refused
+    after ``max_episode_steps`` (500) steps, counted by the env itself, with the failure penalty
+    included in that step's reward. Moves into the holding pipette are refused
     (``info["blocked"]``).
 
     ## Arguments
