@@ -26,6 +26,7 @@ __all__ = [
     "EvalReport",
     "episode_seeds",
     "evaluate",
+    "hard_episode_seeds",
     "make_policy_env",
     "policy_rng",
     "run_episode",
@@ -96,10 +97,79 @@ def episode_seeds(seed: int, n: int) -> list[int]:
         ``n`` seeds in [0, 2⁶³); episode i's seed does not depend on ``n``.
     """
     seed, n = _check_int("seed", seed, 0), _check_int("episodes", n, 0)
-    return [
-        int(np.random.SeedSequence([seed, i]).generate_state(1, np.uint64)[0] >> np.uint64(1))
-        for i in range(n)
-    ]
+    return [_episode_seed(seed, i) for i in range(n)]
+
+
+def _episode_seed(seed: int, i: int) -> int:
+    return int(np.random.SeedSequence([seed, i]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def hard_episode_seeds(
+    seed: int,
+    n: int,
+    min_start_deg: float,
+    env_kwargs: Mapping[str, Any] | None = None,
+    max_scanned: int | None = None,
+) -> list[int]:
+    """The first ``n`` of :func:`episode_seeds` ``(seed, ·)`` whose scene starts far from target.
+
+    Every failure of the trained agents starts with the polar body far from three o'clock (more
+    than 110° for the ``fast`` preset's networks): an evaluation on those scenes alone measures
+    the same failures with fewer episodes. The seed sequence is scanned in order and each
+    candidate scene is reset (not played) to read its starting polar angle, so the result is
+    the subsequence of an ordinary evaluation's episodes that start at least ``min_start_deg``
+    away: ``hard_episode_seeds(1, k, 110)`` with k the number of such scenes among
+    ``episode_seeds(1, 1000)`` are exactly those scenes.
+
+    Parameters
+    ----------
+    seed : int
+        Evaluation seed (≥ 0).
+    n : int
+        Number of seeds wanted.
+    min_start_deg : float
+        Least angle between the starting polar body direction and three o'clock [deg], in
+        [0, 180).
+    env_kwargs : mapping, optional
+        Arguments of :class:`cellsim.env.CellRotationEnv` (the parameter ranges decide the
+        scenes).
+    max_scanned : int, optional
+        Give up after this many candidates (default ``100 × n + 1000``).
+
+    Returns
+    -------
+    list of int
+
+    Raises
+    ------
+    ValueError
+        If ``min_start_deg`` is outside [0, 180) or too few scenes start that far.
+    """
+    import cellsim
+
+    seed, n = _check_int("seed", seed, 0), _check_int("episodes", n, 0)
+    if not (isinstance(min_start_deg, int | float) and 0.0 <= float(min_start_deg) < 180.0):
+        raise ValueError(f"min_start_deg = {min_start_deg!r} must be in [0, 180)")
+    limit = 100 * n + 1000 if max_scanned is None else int(max_scanned)
+    kwargs = {k: v for k, v in dict(env_kwargs or {}).items() if k not in ("obs_mode", "stack")}
+    env = cellsim.make_env(obs_mode="state", **kwargs)
+    chosen: list[int] = []
+    try:
+        i = 0
+        while len(chosen) < n:
+            if i >= limit:
+                raise ValueError(
+                    f"only {len(chosen)} of {limit} scenes start at least {min_start_deg}° from"
+                    f" three o'clock; {n} were asked for"
+                )
+            s = _episode_seed(seed, i)
+            _, info = env.reset(seed=s)
+            if abs(info["polar_angle_deg"]) >= min_start_deg:
+                chosen.append(s)
+            i += 1
+    finally:
+        env.close()
+    return chosen
 
 
 def policy_rng(seed: int) -> np.random.Generator:
@@ -275,6 +345,7 @@ def evaluate(
     policy_options: Mapping[str, Any] | None = None,
     obs_mode: str | None = None,
     progress: bool = False,
+    min_start_deg: float = 0.0,
 ) -> EvalReport:
     """Evaluate a policy on ``episodes`` seeded episodes.
 
@@ -298,6 +369,10 @@ def evaluate(
         Observation override for policies that do not read it (scripted ones).
     progress : bool, default False
         Show a tqdm progress bar over episodes.
+    min_start_deg : float, default 0
+        If > 0, play only scenes whose polar body starts at least this far from three o'clock
+        [deg]: the episodes are :func:`hard_episode_seeds` ``(seed, episodes, min_start_deg)``
+        instead of :func:`episode_seeds` ``(seed, episodes)``.
 
     Returns
     -------
@@ -313,7 +388,10 @@ def evaluate(
         name = probe.name
     else:
         probe, name = policy, getattr(policy, "name", type(policy).__name__)
-    seeds = episode_seeds(seed, episodes)
+    if min_start_deg:
+        seeds = hard_episode_seeds(seed, episodes, min_start_deg, env_kwargs)
+    else:
+        seeds = episode_seeds(seed, episodes)
     bar = _progress_bar(episodes, f"evaluate {name}", progress)
     results: list[EpisodeMetrics] = []
     try:

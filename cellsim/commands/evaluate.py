@@ -16,7 +16,8 @@ arguments agree exactly, whatever --workers is."""
 EPILOG = """\
 examples:
   cellsim evaluate --policy expert --episodes 1000 --seed 0
-  cellsim evaluate --policy runs/paper/model.pt --episodes 200 --workers 2 --json"""
+  cellsim evaluate --policy runs/paper/model.pt --episodes 200 --workers 2 --json
+  cellsim evaluate --policy runs/fast/best.pt --episodes 300 --min-start-deg 110"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -35,6 +36,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--obs", choices=("pixels", "state"), default=None,
         help="observation the env produces (default: the policy's own; a checkpoint's is fixed)",
+    )  # fmt: skip
+    p.add_argument(
+        "--min-start-deg", type=float, default=0.0, metavar="DEG",
+        help="play only scenes whose polar body starts at least DEG degrees from three o'clock,"
+        " where trained agents fail (e.g. 110); the first N such scenes of the seed's sequence"
+        " (default: 0, every scene)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument(
@@ -56,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
     from cellsim.errors import CellsimError
 
     common.check_counts(args)
+    if not 0.0 <= args.min_start_deg < 180.0:
+        raise CellsimError(f"--min-start-deg {args.min_start_deg}: must be in [0, 180) degrees")
     options = common.policy_options(args)
     env_kwargs = common.env_kwargs(args)
     if args.per_episode is not None:
@@ -75,12 +84,14 @@ def run(args: argparse.Namespace) -> int:
         policy_options=options,
         obs_mode=obs_mode,
         progress=common.show_progress(args),
+        min_start_deg=args.min_start_deg,
     )
     summary = report.summary()
     if args.per_episode is not None:
         _write_csv(args.per_episode, report.rows())
     if args.json:
-        print(json.dumps({**summary, "policy": report.policy, "seed": args.seed}))
+        extra = {"min_start_deg": args.min_start_deg} if args.min_start_deg else {}
+        print(json.dumps({**summary, "policy": report.policy, "seed": args.seed, **extra}))
     else:
         print(format_table(report.policy, args.seed, summary))
     return 0

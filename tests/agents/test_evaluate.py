@@ -10,6 +10,7 @@ from agents.evaluate import (
     EvalReport,
     episode_seeds,
     evaluate,
+    hard_episode_seeds,
     wilson_interval,
 )
 from cellsim.params import ParamRanges
@@ -68,6 +69,30 @@ def test_evaluate_is_deterministic_and_env_kwargs_pin_parameters():
     for bad in (0, -3, 1.5):
         with pytest.raises(ValueError, match="episodes"):
             evaluate("random", bad, seed=1)
+
+
+def _start_deg(seed, env_kwargs=None):
+    import cellsim
+
+    env = cellsim.make_env(obs_mode="state", **(env_kwargs or {}))
+    return abs(env.reset(seed=seed)[1]["polar_angle_deg"])
+
+
+def test_hard_episode_seeds_are_the_far_starting_subsequence_of_the_ordinary_ones():
+    ordinary = episode_seeds(3, 60)
+    far = [s for s in ordinary if _start_deg(s) >= 120.0]
+    assert 0 < len(far) < 60  # a third of the scenes start that far
+    assert hard_episode_seeds(3, len(far), 120.0) == far
+    more = hard_episode_seeds(3, len(far) + 5, 120.0)
+    assert more[: len(far)] == far and all(_start_deg(s) >= 120.0 for s in more)
+    report = evaluate("random", 4, seed=3, min_start_deg=120.0)
+    assert [e.seed for e in report.episodes] == far[:4]
+    assert hard_episode_seeds(3, 5, 0.0) == ordinary[:5]
+    for bad in (-1.0, 180.0, float("nan")):
+        with pytest.raises(ValueError, match="min_start_deg"):
+            hard_episode_seeds(3, 2, bad)
+    with pytest.raises(ValueError, match="only 0 of 10 scenes"):
+        hard_episode_seeds(3, 2, 179.999, max_scanned=10)
 
 
 @pytest.mark.slow

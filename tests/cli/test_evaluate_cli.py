@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agents.demos import load_demos
-from agents.evaluate import SUMMARY_KEYS, evaluate
+from agents.evaluate import SUMMARY_KEYS, episode_seeds, evaluate, hard_episode_seeds
 from cellsim.cli import main
 
 
@@ -27,6 +27,16 @@ def test_evaluate_json_keys_and_determinism(capsys):
     assert {k: a[k] for k in SUMMARY_KEYS} == json.loads(json.dumps(want))
     other = _json(capsys, [*argv[:-2], "10", "--json"])
     assert other["mean_return"] != a["mean_return"]
+
+
+def test_evaluate_min_start_deg_plays_only_far_starting_scenes(capsys, tmp_path):
+    csv = tmp_path / "eps.csv"
+    argv = ["evaluate", "--policy", "expert", "--episodes", "3", "--seed", "4",
+            "--min-start-deg", "130", "--per-episode", str(csv), "--json"]  # fmt: skip
+    a = _json(capsys, argv)
+    assert a["min_start_deg"] == 130.0 and a["episodes"] == 3
+    seeds = [int(line.split(",")[0]) for line in csv.read_text().splitlines()[1:]]
+    assert seeds == hard_episode_seeds(4, 3, 130.0) and seeds != episode_seeds(4, 3)
 
 
 def test_evaluate_table_and_per_episode_csv(capsys, tmp_path):
@@ -59,6 +69,7 @@ def test_demos_writes_a_loadable_dataset(capsys, tmp_path):
         (["evaluate", "--policy", "missing.pt"], "does not exist"),
         (["evaluate", "--policy", "expert", "--hesitation", "0.2"], "only apply to"),
         (["evaluate", "--policy", "noisy-expert", "--action-noise", "2"], "action_noise"),
+        (["evaluate", "--min-start-deg", "180"], "--min-start-deg 180.0: must be in [0, 180)"),
         (["demos", "--episodes", "0", "--out", "x.npz"], "--episodes 0"),
     ],
 )
