@@ -148,7 +148,11 @@ def hard_episode_seeds(
     import cellsim
 
     seed, n = _check_int("seed", seed, 0), _check_int("episodes", n, 0)
-    if not (isinstance(min_start_deg, int | float) and 0.0 <= float(min_start_deg) < 180.0):
+    try:
+        ok = 0.0 <= float(min_start_deg) < 180.0  # False for NaN
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
         raise ValueError(f"min_start_deg = {min_start_deg!r} must be in [0, 180)")
     limit = 100 * n + 1000 if max_scanned is None else int(max_scanned)
     kwargs = {k: v for k, v in dict(env_kwargs or {}).items() if k not in ("obs_mode", "stack")}

@@ -71,10 +71,10 @@ def test_evaluate_is_deterministic_and_env_kwargs_pin_parameters():
             evaluate("random", bad, seed=1)
 
 
-def _start_deg(seed, env_kwargs=None):
+def _start_deg(seed):
     import cellsim
 
-    env = cellsim.make_env(obs_mode="state", **(env_kwargs or {}))
+    env = cellsim.make_env(obs_mode="state")
     return abs(env.reset(seed=seed)[1]["polar_angle_deg"])
 
 
@@ -88,7 +88,7 @@ def test_hard_episode_seeds_are_the_far_starting_subsequence_of_the_ordinary_one
     report = evaluate("random", 4, seed=3, min_start_deg=120.0)
     assert [e.seed for e in report.episodes] == far[:4]
     assert hard_episode_seeds(3, 5, 0.0) == ordinary[:5]
-    for bad in (-1.0, 180.0, float("nan")):
+    for bad in (-1.0, 180.0, float("nan"), "far"):
         with pytest.raises(ValueError, match="min_start_deg"):
             hard_episode_seeds(3, 2, bad)
     with pytest.raises(ValueError, match="only 0 of 10 scenes"):
