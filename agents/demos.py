@@ -31,6 +31,9 @@ episode_total_indentation   (E,) f64      sum of the indentation over the steps 
 _um
 force_n                     (N,) f64      F_I of each step [N] (optional: files written before
                                           it was added lack it)
+memory                      (F, 4) f32    the env's stroke memory at the same instants
+                                          (``cellsim.env.MEMORY_FIELDS``; optional: files
+                                          written before it was added lack it)
 format                      ()  str       ``"cellsim-demos/1"``
 stack                       ()  int64     frames the recording policy saw stacked
 policy                      ()  str       name of the recording policy (``"human"`` for play)
@@ -50,6 +53,7 @@ import numpy as np
 
 from agents.evaluate import EpisodeMetrics, EvalReport, episode_seeds, policy_rng
 from agents.policies import Policy, make_policy
+from cellsim.env import MEMORY_FIELDS, STATE_FIELDS
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path
 
@@ -77,6 +81,7 @@ _STEP_ARRAYS = {
     "episode": np.int64,
 }
 _OPTIONAL_STEP_ARRAYS = {"force_n": np.float64}
+_OPTIONAL_FRAME_ARRAYS = {"memory": np.float32}
 _EPISODE_ARRAYS = {
     "episode_start": np.int64,
     "episode_length": np.int64,
@@ -133,6 +138,10 @@ class DemoDataset:
     force_n : ndarray or None
         F_I of each transition [N], length N (None for a file recorded before it was stored);
         lets training re-weigh the force term of Eq. 5 (``force_weight_scale``).
+    memory : ndarray or None
+        The env's stroke memory ``(F, 4)`` float32 at the instants of :attr:`states`
+        (:data:`cellsim.env.MEMORY_FIELDS`; None for a file recorded before it was stored), for
+        agents trained with ``stroke_memory``.
     """
 
     frames: np.ndarray
@@ -154,6 +163,7 @@ class DemoDataset:
     stack: int = 4
     policy: str = ""
     force_n: np.ndarray | None = None
+    memory: np.ndarray | None = None
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -210,14 +220,40 @@ class DemoDataset:
             return self.frames[np.asarray(frame_indices, dtype=np.int64)]
         return self.frames[self._stack_indices(frame_indices, stack)]
 
-    def stacked_states(self, frame_indices: np.ndarray, stack: int = 1) -> np.ndarray:
-        """State vectors ``(n, D)`` (stack=1) or ``(n, stack, D)``, padded like stacked_obs."""
+    def stacked_states(
+        self, frame_indices: np.ndarray, stack: int = 1, stroke_memory: bool = False
+    ) -> np.ndarray:
+        """State vectors ``(n, D)`` (stack=1) or ``(n, stack, D)``, padded like stacked_obs.
+
+        With ``stroke_memory`` the vectors are those of an env made with ``stroke_memory=True``
+        (:attr:`memory` appended).
+        """
+        states = self.states_with_memory() if stroke_memory else self.states
         if int(stack) == 1:
-            return self.states[np.asarray(frame_indices, dtype=np.int64)]
-        return self.states[self._stack_indices(frame_indices, stack)]
+            return states[np.asarray(frame_indices, dtype=np.int64)]
+        return states[self._stack_indices(frame_indices, stack)]
+
+    def states_with_memory(self) -> np.ndarray:
+        """:attr:`states` with :attr:`memory` appended, ``(F, D + 4)``.
+
+        Raises
+        ------
+        CellsimError
+            If the dataset has no stroke memory (recorded before it was stored).
+        """
+        if self.memory is None:
+            raise CellsimError(
+                "these demonstrations have no stroke memory (recorded before cellsim stored "
+                "it): record them again with cellsim demos"
+            )
+        return np.concatenate([self.states, self.memory], axis=1)
 
     def transitions(
-        self, indices: np.ndarray | None = None, obs_mode: str = "pixels", stack: int = 4
+        self,
+        indices: np.ndarray | None = None,
+        obs_mode: str = "pixels",
+        stack: int = 4,
+        stroke_memory: bool = False,
     ) -> DemoBatch:
         """Transitions with observations built from the stored frames or states.
 
@@ -229,6 +265,8 @@ class DemoDataset:
             Observation form.
         stack : int, default 4
             Observations stacked.
+        stroke_memory : bool, default False
+            State vectors with the stroke memory appended (:meth:`stacked_states`).
 
         Returns
         -------
@@ -243,7 +281,10 @@ class DemoDataset:
         if obs_mode == "pixels":
             build = self.stacked_obs
         elif obs_mode == "state":
-            build = self.stacked_states
+
+            def build(i: np.ndarray, k: int) -> np.ndarray:
+                return self.stacked_states(i, k, stroke_memory)
+
         else:
             raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
         return DemoBatch(
@@ -285,6 +326,9 @@ class DemoRecorder:
     Memory: 6400 bytes per frame plus 4·D bytes per state vector plus 34 bytes per transition,
     so about 6.5 kB per step (≈ 330 MB for the paper's 50,000 transitions) until
     :meth:`dataset` concatenates them (which briefly needs as much again).
+
+    State vectors of an env made with ``stroke_memory=True`` (17 fields) are split into the
+    dataset's ``states`` (the 13 fields of :data:`cellsim.env.STATE_FIELDS`) and ``memory``.
 
     Parameters
     ----------
@@ -407,9 +451,14 @@ class DemoRecorder:
             [s + np.arange(1, n + 1, dtype=np.int64) for s, n in zip(starts, lengths, strict=True)]
         )
         cat = np.concatenate
+        vectors = np.stack([s for e in eps for s in e["states"]])
+        n_state = len(STATE_FIELDS)
+        memory = None
+        if vectors.shape[1] == n_state + len(MEMORY_FIELDS):
+            vectors, memory = vectors[:, :n_state], vectors[:, n_state:]
         return DemoDataset(
             frames=np.stack([f for e in eps for f in e["frames"]]),
-            states=np.stack([s for e in eps for s in e["states"]]),
+            states=np.ascontiguousarray(vectors),
             actions=cat([np.asarray(e["actions"], dtype=np.int64) for e in eps]),
             rewards=cat([np.asarray(e["rewards"], dtype=np.float32) for e in eps]),
             terminated=cat([np.asarray(e["terminated"], dtype=np.bool_) for e in eps]),
@@ -429,6 +478,7 @@ class DemoRecorder:
             stack=self.stack,
             policy=self.policy,
             force_n=cat([np.asarray(e["force_n"], dtype=np.float64) for e in eps]),
+            memory=None if memory is None else np.ascontiguousarray(memory),
         )
 
 
@@ -458,8 +508,17 @@ class FrameDrawer:
 
 
 def _policy_obs(policy: Policy, recorder: DemoRecorder) -> np.ndarray:
-    """The observation a policy expects, rebuilt from the episode recorded so far."""
-    items = recorder.frames_so_far() if policy.obs_mode == "pixels" else recorder.states_so_far()
+    """The observation a policy expects, rebuilt from the episode recorded so far.
+
+    The recording env keeps the stroke memory; policies that were not trained with it get the
+    13 fields of :data:`cellsim.env.STATE_FIELDS` only.
+    """
+    if policy.obs_mode == "pixels":
+        items = recorder.frames_so_far()
+    else:
+        items = recorder.states_so_far()
+        if not dict(getattr(policy, "env_options", {})).get("stroke_memory"):
+            items = [v[: len(STATE_FIELDS)] for v in items]
     k = int(policy.stack)
     if k == 1:
         return items[-1]
@@ -510,6 +569,7 @@ def record_demos(
     if "obs_mode" in env_kwargs:
         raise ValueError("env_kwargs must not set obs_mode: demos record both forms")
     pol = make_policy(policy, **dict(policy_options or {})) if isinstance(policy, str) else policy
+    env_kwargs["stroke_memory"] = True  # stored as the dataset's memory
     env = cellsim.make_env(stack=1, obs_mode="state", **env_kwargs)
     draw = FrameDrawer()
     recorder = DemoRecorder(pol.name, stack=pol.stack)
@@ -601,7 +661,11 @@ def load_demos(path: str | os.PathLike[str]) -> DemoDataset:
             if missing:
                 raise CellsimError(f"{src} lacks the arrays {', '.join(missing)}")
             arrays = {k: data[k] for k in (*_FRAME_ARRAYS, *_STEP_ARRAYS, *_EPISODE_ARRAYS)}
-            optional = {k: data[k] for k in _OPTIONAL_STEP_ARRAYS if k in data.files}
+            optional = {
+                k: data[k]
+                for k in (*_OPTIONAL_STEP_ARRAYS, *_OPTIONAL_FRAME_ARRAYS)
+                if k in data.files
+            }
             stack, policy = int(data["stack"]), str(data["policy"])
     except CellsimError:
         raise
@@ -621,9 +685,12 @@ def _validate(arrays: dict[str, np.ndarray], src: Path) -> None:
     f, n, e = len(arrays["frames"]), len(arrays["actions"]), len(arrays["episode_start"])
     if arrays["frames"].ndim != 3 or arrays["states"].shape[0] != f:
         raise CellsimError(f"{src}: frames and states do not describe the same instants")
-    for key, dtype in _OPTIONAL_STEP_ARRAYS.items():
+    for key, dtype in {**_OPTIONAL_STEP_ARRAYS, **_OPTIONAL_FRAME_ARRAYS}.items():
         if key in arrays and arrays[key].dtype != np.dtype(dtype):
             raise CellsimError(f"{src}: {key} has dtype {arrays[key].dtype}, expected {dtype}")
+    want = (f, len(MEMORY_FIELDS))
+    if "memory" in arrays and arrays["memory"].shape != want:
+        raise CellsimError(f"{src}: memory has shape {arrays['memory'].shape}, expected {want}")
     steps = (*_STEP_ARRAYS, *(k for k in _OPTIONAL_STEP_ARRAYS if k in arrays))
     if any(len(arrays[k]) != n for k in steps):
         raise CellsimError(f"{src}: the per-transition arrays differ in length")

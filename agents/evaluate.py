@@ -263,7 +263,7 @@ def make_policy_env(policy: Policy, obs_mode: str | None = None, **env_kwargs: A
     Parameters
     ----------
     policy : Policy
-        Supplies ``stack`` and the default ``obs_mode``.
+        Supplies ``stack``, the default ``obs_mode`` and, if it has them, ``env_options``.
     obs_mode : str, optional
         Override of the observation (only for policies that ignore it, such as the expert).
     **env_kwargs
@@ -274,7 +274,9 @@ def make_policy_env(policy: Policy, obs_mode: str | None = None, **env_kwargs: A
     if "obs_mode" in env_kwargs or "stack" in env_kwargs:
         raise ValueError("env_kwargs must not set obs_mode or stack: the policy decides them")
     return cellsim.make_env(
-        stack=policy.stack, obs_mode=obs_mode or policy.obs_mode, **dict(env_kwargs)
+        stack=policy.stack,
+        obs_mode=obs_mode or policy.obs_mode,
+        **{**getattr(policy, "env_options", {}), **dict(env_kwargs)},
     )
 
 

@@ -34,6 +34,9 @@ class Policy(Protocol):
     stack : int
         Observations stacked by :func:`cellsim.make_env` for it (1 for policies that read the
         world).
+
+    A policy may also have ``env_options``, a mapping of further arguments the env must be made
+    with (a DQN trained with the stroke memory: ``{"stroke_memory": True}``).
     """
 
     name: str

@@ -83,7 +83,10 @@ class TeleopSession:
         self.repeat_hz = float(repeat_hz)
         self.max_episodes = max_episodes
         self.env = cellsim.make_env(
-            stack=1, obs_mode="state", render_mode="rgb_array", **dict(env_kwargs or {})
+            stack=1,
+            obs_mode="state",
+            render_mode="rgb_array",
+            **{**dict(env_kwargs or {}), "stroke_memory": True},  # kept in the demos
         )
         self.recorder = DemoRecorder("human", stack=1)
         self._draw = FrameDrawer()

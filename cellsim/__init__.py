@@ -41,7 +41,8 @@ def make_env(stack: int = 4, **kwargs: Any) -> Any:
         ``stack=1`` the env is returned unstacked.
     **kwargs
         Arguments of :class:`cellsim.env.CellRotationEnv` (``obs_mode``, ``render_mode``,
-        ``ranges``, ``randomize``, ``reward_weights``, ``max_episode_steps``, ``preset``).
+        ``ranges``, ``randomize``, ``reward_weights``, ``max_episode_steps``, ``preset``,
+        ``stroke_memory``).
 
     Returns
     -------

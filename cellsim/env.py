@@ -33,7 +33,7 @@ from cellsim.task import (
 )
 from cellsim.world import MoveResult, World
 
-__all__ = ["RESET_OPTIONS", "STATE_FIELDS", "CellRotationEnv"]
+__all__ = ["MEMORY_FIELDS", "RESET_OPTIONS", "STATE_FIELDS", "CellRotationEnv"]
 
 RENDER_SIZE_PX = 400
 """Side of the colour view of ``render_mode="rgb_array"`` and ``"human"`` [px]."""
@@ -54,6 +54,19 @@ STATE_FIELDS: tuple[tuple[str, str, float, float], ...] = (
     ("edge_margin", "tip's distance to the field of view's nearest edge / 10 µm, ≤ 5", 0.0, 5.0),
 )
 """Fields of the ``obs_mode="state"`` vector: (name, meaning, low, high)."""
+
+MEMORY_FIELDS: tuple[tuple[str, str, float, float], ...] = (
+    (
+        "turn_depth",
+        "indentation d that last turned the cell / 10 µm (0 before any turn)",
+        0.0,
+        20.0,
+    ),
+    ("turn_normal_cos", "cos α of the contact normal when the cell last turned", -1.0, 1.0),
+    ("turn_normal_sin", "sin α of the contact normal when the cell last turned", -1.0, 1.0),
+    ("press_depth", "deepest indentation since the cell last turned / 10 µm", 0.0, 20.0),
+)
+"""Fields appended to the state vector with ``stroke_memory=True``: (name, meaning, low, high)."""
 
 RESET_OPTIONS = frozenset(
     {"params", "polar_angle_deg", "pipette_tip_um", "major_axis_angle_deg", "scene"}
@@ -117,6 +130,25 @@ class CellRotationEnv(gym.Env):
     steps are left before the tip leaves the field of view and the episode fails (the pixel
     observation shows it as the tip's distance to the frame's border).
 
+    With ``stroke_memory=True`` four fields follow (``Box(float32, (17,))``), a memory of the
+    episode that no stack of recent observations holds (:data:`MEMORY_FIELDS`):
+
+    ===  ===============  ================================================  ======  =====
+    idx  name             meaning                                           min     max
+    ===  ===============  ================================================  ======  =====
+    13   turn_depth       indentation d of the last move that turned the    0       20
+                          cell / 10 µm (0 until the cell first turns)
+    14   turn_normal_cos  cos α of the contact normal at that move (0)      -1      1
+    15   turn_normal_sin  sin α of the contact normal at that move (0)      -1      1
+    16   press_depth      deepest indentation since the cell last turned    0       20
+                          / 10 µm (moves that did not turn it)
+    ===  ===============  ================================================  ======  =====
+
+    The cell's mechanics (E, μ, the aspiration pressure) are drawn anew for every episode and
+    are not observed, so the depth at which a stroke turns the cell (Eq. 3) must be found by
+    pressing; these fields keep what was found, as the probing expert
+    (:class:`agents.expert.ProbingExpertPolicy`) and a human operator do.
+
     ## Rewards
     Eq. 5, six named terms, reported in ``info["reward_terms"]`` (weights from
     :class:`cellsim.task.RewardWeights`): ``success`` +20 on success; ``fail`` −2 when the tip
@@ -145,10 +177,11 @@ class CellRotationEnv(gym.Env):
 
     ## Arguments
     ``gymnasium.make("CellRotation-v0", obs_mode="pixels", render_mode=None, ranges=None,
-    randomize=True, reward_weights=None, max_episode_steps=500, preset=None)``: ``ranges`` a
-    :class:`cellsim.params.ParamRanges` or ``{field: (low, high)}``; ``preset`` a species preset
-    name or TOML path (its nominal values and ranges); ``reward_weights`` a
-    :class:`cellsim.task.RewardWeights` or a dict of its fields. ``gymnasium.make`` keeps a
+    randomize=True, reward_weights=None, max_episode_steps=500, preset=None, stroke_memory=False)``:
+    ``ranges`` a :class:`cellsim.params.ParamRanges` or ``{field: (low, high)}``; ``preset`` a
+    species preset name or TOML path (its nominal values and ranges); ``reward_weights`` a
+    :class:`cellsim.task.RewardWeights` or a dict of its fields; ``stroke_memory`` the four
+    memory fields of the state vector (``obs_mode="state"`` only). ``gymnasium.make`` keeps a
     ``max_episode_steps`` argument for its own ``TimeLimit`` wrapper and does not pass it on, so
     it can shorten the episodes but not lengthen them past the env's 500: set a longer limit with
     ``cellsim.make_env(max_episode_steps=...)`` or ``CellRotationEnv(max_episode_steps=...)``.
@@ -168,9 +201,12 @@ class CellRotationEnv(gym.Env):
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         max_episode_steps: int = MAX_EPISODE_STEPS,
         preset: str | Path | None = None,
+        stroke_memory: bool = False,
     ) -> None:
         if obs_mode not in ("pixels", "state"):
             raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
+        if stroke_memory and obs_mode != "state":
+            raise ValueError("stroke_memory = True needs obs_mode = 'state'")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode = {render_mode!r}: expected one of {self.metadata['render_modes']}"
@@ -185,6 +221,8 @@ class CellRotationEnv(gym.Env):
         elif not isinstance(reward_weights, RewardWeights):
             reward_weights = RewardWeights(**dict(reward_weights))
         self.obs_mode = obs_mode
+        self.stroke_memory = bool(stroke_memory)
+        self._memory = [0.0] * len(MEMORY_FIELDS)
         self.render_mode = render_mode
         self.task = CellRotationTask(
             ranges=ranges,
@@ -198,8 +236,9 @@ class CellRotationEnv(gym.Env):
                 0, 255, shape=(FRAME_SIZE_PX, FRAME_SIZE_PX), dtype=np.uint8
             )
         else:
-            low = np.array([f[2] for f in STATE_FIELDS], dtype=np.float32)
-            high = np.array([f[3] for f in STATE_FIELDS], dtype=np.float32)
+            fields = STATE_FIELDS + (MEMORY_FIELDS if self.stroke_memory else ())
+            low = np.array([f[2] for f in fields], dtype=np.float32)
+            high = np.array([f[3] for f in fields], dtype=np.float32)
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._frames = FrameRenderer(FRAME_SIZE_PX)
         self._view: FrameRenderer | None = None
@@ -230,6 +269,7 @@ class CellRotationEnv(gym.Env):
         kwargs = self._parse_options(options or {})
         world = self.task.reset(self.np_random, **kwargs)
         self._last = None
+        self._memory = [0.0] * len(MEMORY_FIELDS)
         self._last_terms = dict.fromkeys(
             ("success", "fail", "time", "force", "approach", "rotation"), 0.0
         )
@@ -302,12 +342,23 @@ class CellRotationEnv(gym.Env):
         res: TaskStep = self.task.step(a)
         self._last = res.move
         self._last_terms = res.reward_terms
+        self._remember(res.move)
         if self.render_mode == "human":
             self.render()
         info = self._info(self.world, res.move, res.is_success, res.out_of_sight, res.reward_terms)
         return self._observe(), res.reward, res.terminated, res.truncated, info
 
     # ------------------------------------------------------------------ observations
+    def _remember(self, m: MoveResult) -> None:
+        """Update the stroke memory (:data:`MEMORY_FIELDS`) after a move."""
+        if not m.in_contact:
+            return
+        if m.rotation_rad != 0.0:  # the cell turned: remember how deep and where
+            a = m.contact_angle_rad
+            self._memory = [m.indentation_um / 10.0, math.cos(a), math.sin(a), 0.0]
+        else:  # pressed without turning it
+            self._memory[3] = max(self._memory[3], m.indentation_um / 10.0)
+
     def _observe(self) -> np.ndarray:
         world = self.world
         if self.obs_mode == "pixels":
@@ -327,6 +378,8 @@ class CellRotationEnv(gym.Env):
             math.cos(alpha) if contact else 0.0, math.sin(alpha) if contact else 0.0,
             edge_margin_um(world.tip_um) / 10.0,
         )  # fmt: skip
+        if self.stroke_memory:
+            vec = vec + tuple(self._memory)
         return np.array(vec, dtype=np.float32)
 
     @staticmethod

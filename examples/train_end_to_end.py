@@ -8,8 +8,9 @@ The whole pipeline of the paper on this machine, with a GIF of the trained agent
 2. train with the ``fast`` preset: step 1 on the demonstrations alone, step 2 interacting with
    every batch keeping a share of demonstrations (``--minutes`` of wall-clock in all), keeping
    the network of the best greedy evaluation as ``best.pt``;
-3. evaluate that greedy agent on ``--episodes`` new episodes with randomised mechanics, next to
-   the two experts and the random policy;
+3. evaluate that greedy agent on ``--episodes`` new episodes with randomised mechanics, alone
+   and with the field-of-view guard (``cellsim evaluate --field-guard``), next to the two
+   experts and the random policy;
 4. draw Fig. 5 and Fig. 6 (``cellsim plot``);
 5. record one episode of the agent as a GIF (``cellsim record``).
 
@@ -84,12 +85,18 @@ def main() -> int:
     rows = {}
     for name in (str(model), "probing-expert", "expert", "random"):
         rows[name] = evaluate(name, episodes=args.episodes, seed=EVAL_SEED).summary()
+    guarded = evaluate(
+        str(model), episodes=args.episodes, seed=EVAL_SEED, policy_options={"field_guard": True}
+    )
+    rows = {str(model): rows[str(model)], "field-guard": guarded.summary(), **rows}
     report = out / "evaluation.json"
     report.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     print("| policy | success | out of sight | mean return | total force [µN] | "
           "total indentation [µm] |\n|---|---|---|---|---|---|")  # fmt: skip
     for name, s in rows.items():
-        label = "trained DQN" if name == str(model) else name
+        label = {str(model): "trained DQN", "field-guard": "trained DQN + field guard"}.get(
+            name, name
+        )
         force = s["mean_total_force_n"]  # None without a successful episode
         force_un = "n/a" if force is None else f"{force * 1e6:.2f}"
         indent = s["mean_total_indentation_um"]

@@ -165,6 +165,15 @@ class DQNPolicy:
         Shape of the observations the network was trained on; given, an observation of another
         shape (an env of another cellsim version, say) raises a one-line
         :class:`cellsim.errors.CellsimError` instead of a matrix-size error.
+    env_options : mapping, optional
+        Arguments the env must be made with besides ``obs_mode`` and ``stack``
+        (``{"stroke_memory": True}`` for a network trained with it); ``cellsim evaluate``
+        applies them (:func:`agents.evaluate.make_policy_env`).
+    field_guard : bool, default False
+        Never choose a move that would take the pipette tip out of the field of view (the
+        travel limits a manipulator's controller would set): such moves are masked before
+        the argmax (and the ε-greedy draw), reading the tip's position from the ``env`` given
+        to :meth:`act`. Off, the policy is the network alone, as the paper's agent.
     """
 
     def __init__(
@@ -176,6 +185,8 @@ class DQNPolicy:
         threads: int | None = 1,
         epsilon: float = 0.0,
         obs_shape: tuple[int, ...] | None = None,
+        env_options: Mapping[str, Any] | None = None,
+        field_guard: bool = False,
     ) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
@@ -185,6 +196,8 @@ class DQNPolicy:
         self.stack = int(stack)
         self.name = name
         self.epsilon = float(epsilon)
+        self.env_options = dict(env_options or {})
+        self.field_guard = bool(field_guard)
         self._rng = np.random.default_rng(0)
         if threads is not None:
             torch.set_num_threads(int(threads))
@@ -206,16 +219,36 @@ class DQNPolicy:
         return self.net(torch.as_tensor(obs).unsqueeze(0))[0].numpy()
 
     def act(self, obs: np.ndarray, env: Any = None) -> int:
-        """The action with the highest Q-value, or with probability ε a random one."""
+        """The action with the highest Q-value, or with probability ε a random one.
+
+        ``env`` (the unwrapped env) is needed with ``field_guard`` only.
+        """
+        allowed = self._allowed(env) if self.field_guard else None
         if self.epsilon > 0.0 and self._rng.random() < self.epsilon:
-            return int(self._rng.integers(5))
-        return int(np.argmax(self.q_values(obs)))
+            if allowed is None:
+                return int(self._rng.integers(5))
+            return int(self._rng.choice(np.flatnonzero(allowed)))
+        q = self.q_values(obs)
+        if allowed is not None:
+            q = np.where(allowed, q, -np.inf)
+        return int(np.argmax(q))
+
+    @staticmethod
+    def _allowed(env: Any) -> np.ndarray:
+        """Mask of the moves that keep the tip in the field of view (``stay`` always does)."""
+        from cellsim.task import ACTION_DELTAS_UM, in_field_of_view
+
+        if env is None:
+            raise ValueError("field_guard needs the env: call act(obs, env.unwrapped)")
+        x, y = env.unwrapped.world.tip_um
+        return np.array([in_field_of_view((x + dx, y + dy)) for dx, dy in ACTION_DELTAS_UM])
 
 
 def load_policy(
     path_or_bytes: str | os.PathLike[str] | bytes,
     threads: int | None = 1,
     epsilon: float = 0.0,
+    field_guard: bool = False,
 ) -> DQNPolicy:
     """Load the greedy policy of a DQN checkpoint.
 
@@ -231,11 +264,13 @@ def load_policy(
         See :class:`DQNPolicy`.
     epsilon : float, default 0.0
         ε-greedy evaluation (see :class:`DQNPolicy`); 0 is greedy.
+    field_guard : bool, default False
+        Mask the moves that would leave the field of view (see :class:`DQNPolicy`).
 
     Returns
     -------
     DQNPolicy
-        With ``obs_mode`` and ``stack`` from the checkpoint.
+        With ``obs_mode``, ``stack`` and ``env_options`` from the checkpoint.
 
     Raises
     ------
@@ -251,8 +286,10 @@ def load_policy(
     name = "dqn" if isinstance(path_or_bytes, bytes) else f"dqn:{Path(path_or_bytes).name}"
     try:
         shape = tuple(int(n) for n in spec["obs_shape"])
+        memory = bool(dict(spec.get("env_kwargs", {})).get("stroke_memory", False))
         return DQNPolicy(
-            net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon, shape
-        )
+            net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon, shape,
+            env_options={"stroke_memory": True} if memory else {}, field_guard=field_guard,
+        )  # fmt: skip
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None

@@ -80,6 +80,11 @@ class TrainConfig:
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
+    stroke_memory: bool = _f(
+        False,
+        "state observations: append the env's stroke memory (the depth that last turned the "
+        "cell, its contact normal, the deepest press since)",
+    )
     # --- prior knowledge
     prior_step1: bool = _f(True, "step 1: pretrain on the demonstrations alone")
     prior_step2: bool = _f(True, "step 2: keep a share of demonstrations in every batch")
@@ -173,6 +178,7 @@ class TrainConfig:
             need(self.network == "mlp", "network", "obs_mode = 'state' needs network = 'mlp'")
         else:
             need(self.network != "mlp", "network", "obs_mode = 'pixels' needs 'paper' or 'nature'")
+            need(not self.stroke_memory, "stroke_memory", "needs obs_mode = 'state'")
         need(len(self.hidden_sizes) > 0 and min(self.hidden_sizes) > 0, "hidden_sizes", "≥ 1 each")
         for name in (
             "stack",
@@ -260,6 +266,7 @@ class TrainConfig:
             "obs_mode": self.obs_mode,
             "randomize": self.randomize,
             "max_episode_steps": self.max_episode_steps,
+            **({"stroke_memory": True} if self.stroke_memory else {}),
         }
 
     def train_env_kwargs(self) -> dict[str, Any]:

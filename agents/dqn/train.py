@@ -221,6 +221,38 @@ def reweigh_force(
     return {**data, "rewards": rewards.astype(np.float32)}
 
 
+def with_stroke_memory(
+    data: Mapping[str, np.ndarray], source: object = "in memory"
+) -> dict[str, np.ndarray]:
+    """The demonstrations with their stroke memory appended to the state vectors.
+
+    Parameters
+    ----------
+    data : mapping of str to numpy.ndarray
+        Demonstration arrays with the per-frame ``memory`` (:data:`cellsim.env.MEMORY_FIELDS`).
+    source : object, default "in memory"
+        Where the demonstrations came from, for the error message.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        The same arrays (not copied) but ``states``, ``(F, 17)`` as the env with
+        ``stroke_memory=True`` observes them.
+
+    Raises
+    ------
+    CellsimError
+        If the demonstrations lack ``memory`` (files recorded before it was stored).
+    """
+    if "memory" not in data:
+        raise CellsimError(
+            f"demonstrations {source} have no stroke memory, needed for stroke_memory = true:"
+            " record them again with cellsim demos, or train with --set stroke_memory=false"
+        )
+    states = np.concatenate([data["states"], data["memory"]], axis=1).astype(np.float32)
+    return {**data, "states": states}
+
+
 def demo_levels(data: Mapping[str, np.ndarray]) -> dict[str, float]:
     """The human level of Fig. 5/6 from the demonstrations' per-episode arrays."""
     success = np.asarray(data["episode_success"], dtype=bool)
@@ -393,9 +425,11 @@ def train(
         demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
     if cfg.uses_demos:
         assert demo_data is not None
+        source = demos if isinstance(demos, str | Path) else "in memory"
         if extra_force_per_n:
-            source = demos if isinstance(demos, str | Path) else "in memory"
             demo_data = reweigh_force(demo_data, extra_force_per_n, source)
+        if cfg.stroke_memory:
+            demo_data = with_stroke_memory(demo_data, source)
         try:
             demo_buf = FrameReplay.from_demos(
                 demo_data, cfg.obs_mode, cfg.stack, cfg.gamma, cfg.n_step

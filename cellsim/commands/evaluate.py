@@ -17,7 +17,8 @@ EPILOG = """\
 examples:
   cellsim evaluate --policy expert --episodes 1000 --seed 0
   cellsim evaluate --policy runs/paper/model.pt --episodes 200 --workers 2 --json
-  cellsim evaluate --policy runs/fast/best.pt --episodes 300 --min-start-deg 110"""
+  cellsim evaluate --policy runs/fast/best.pt --episodes 300 --min-start-deg 110
+  cellsim evaluate --policy runs/fast/best.pt --episodes 1000 --seed 1 --field-guard"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,6 +44,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         " where trained agents fail (e.g. 110); the first N such scenes of the seed's sequence"
         " (default: 0, every scene)",
     )  # fmt: skip
+    p.add_argument(
+        "--field-guard", action="store_true",
+        help="DQN checkpoints: never choose a move that would take the tip out of the field of"
+        " view (the travel limits a manipulator's controller would set; the paper's agent has"
+        " none, so the default is off)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument(
         "--per-episode", default=None, metavar="FILE.csv",
@@ -66,6 +73,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.min_start_deg < 180.0:
         raise CellsimError(f"--min-start-deg {args.min_start_deg}: must be in [0, 180) degrees")
     options = common.policy_options(args)
+    if args.field_guard:
+        if not args.policy.endswith(".pt"):
+            raise CellsimError("--field-guard only applies to a DQN checkpoint PATH.pt")
+        options["field_guard"] = True
     env_kwargs = common.env_kwargs(args)
     if args.per_episode is not None:
         common.check_writable(args.per_episode, "--per-episode")
@@ -91,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
         _write_csv(args.per_episode, report.rows())
     if args.json:
         extra = {"min_start_deg": args.min_start_deg} if args.min_start_deg else {}
+        if args.field_guard:
+            extra["field_guard"] = True
         print(json.dumps({**summary, "policy": report.policy, "seed": args.seed, **extra}))
     else:
         print(format_table(report.policy, args.seed, summary))

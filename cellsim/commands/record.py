@@ -52,7 +52,10 @@ def run(args: argparse.Namespace) -> int:
         policy = make_policy(args.policy)
         obs_mode, stack = policy.obs_mode, policy.stack
     env = CellRotationEnv(
-        obs_mode=obs_mode, render_mode="rgb_array", max_episode_steps=args.max_steps
+        obs_mode=obs_mode,
+        render_mode="rgb_array",
+        max_episode_steps=args.max_steps,
+        **dict(getattr(policy, "env_options", {})),  # a DQN's stroke memory, say
     )
     wrapped = env
     if stack > 1:

@@ -80,6 +80,37 @@ def test_frames_states_and_stacks_match_a_pixel_env_replay(small):
     assert states.terminated.sum() + states.truncated.sum() == small.n_episodes
 
 
+def test_stroke_memory_is_stored_as_a_stroke_memory_env_sees_it(small, tmp_path):
+    from cellsim.env import MEMORY_FIELDS, STATE_FIELDS
+
+    assert small.memory is not None
+    assert small.memory.shape == (len(small.frames), len(MEMORY_FIELDS))
+    assert small.states.shape[1] == len(STATE_FIELDS)  # the usual vector, as before
+    ep = 2
+    start = int(small.episode_start[ep])
+    env = cellsim.make_env(stack=1, obs_mode="state", stroke_memory=True)
+    obs, _ = env.reset(seed=int(small.episode_seed[ep]))
+    full = small.states_with_memory()
+    assert np.array_equal(full[start], obs)
+    for t, a in enumerate(small.actions[small.episode == ep]):
+        obs, *_ = env.step(int(a))
+        assert np.array_equal(full[start + t + 1], obs)
+    assert small.memory[:, 0].max() > 0  # the noisy expert turned its cells
+    stacked = small.transitions(None, "state", 4, stroke_memory=True)
+    assert stacked.obs.shape == (small.n_transitions, 4, 17)
+    # a file recorded before the memory was stored loads without it, and says so when asked
+    old = tmp_path / "old.npz"
+    arrays = {k: v for k, v in small.arrays().items() if k != "memory"}
+    np.savez(old, format=np.array(DEMOS_FORMAT), stack=1, policy="x", **arrays)
+    back = load_demos(old)
+    assert back.memory is None and "memory" not in back.arrays()
+    with pytest.raises(CellsimError, match=r"no stroke memory.*cellsim demos"):
+        back.stacked_states([0], 1, stroke_memory=True)
+    np.savez(old, format=np.array(DEMOS_FORMAT), stack=1, policy="x", **arrays, memory=full)
+    with pytest.raises(CellsimError, match="memory has shape"):
+        load_demos(old)
+
+
 def test_recorder_discards_unfinished_episodes():
     rec = DemoRecorder("human", stack=1)
     frame, state = np.zeros((80, 80), np.uint8), np.zeros(12, np.float32)

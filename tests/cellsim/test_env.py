@@ -10,13 +10,15 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import cellsim
-from cellsim.env import STATE_FIELDS, CellRotationEnv
+from cellsim.env import MEMORY_FIELDS, STATE_FIELDS, CellRotationEnv
 from cellsim.task import FIELD_OF_VIEW_UM
 
 
-@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
-def test_gymnasium_check_env_without_warnings(obs_mode):
-    env = gym.make("CellRotation-v0", obs_mode=obs_mode)
+@pytest.mark.parametrize(
+    ("obs_mode", "memory"), [("pixels", False), ("state", False), ("state", True)]
+)
+def test_gymnasium_check_env_without_warnings(obs_mode, memory):
+    env = gym.make("CellRotation-v0", obs_mode=obs_mode, stroke_memory=memory)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
@@ -230,6 +232,47 @@ def test_rotation_and_force_terms_and_success():
     poke_top(env, 7.0)
     *_, info = env.step(4)
     assert info["reward_terms"]["rotation"] < 0
+
+
+def test_stroke_memory_keeps_the_depth_that_turned_the_cell():
+    env = fixed_env(10.0, (-30.0, 75.0), obs_mode="state", stroke_memory=True)
+    plain = fixed_env(10.0, (-30.0, 75.0), obs_mode="state")
+    assert env.observation_space.shape == (len(STATE_FIELDS) + len(MEMORY_FIELDS),) == (17,)
+    col = {f[0]: i for i, f in enumerate(STATE_FIELDS + MEMORY_FIELDS)}
+    n = len(STATE_FIELDS)
+
+    def both(action):
+        out, ref = env.step(action), plain.step(action)
+        assert np.array_equal(out[0][:n], ref[0])  # the 13 usual fields are untouched
+        return out
+
+    deepest = 0.0
+    while env.world.tip_um[1] > env.params.cell.semi_minor_um - 2.0:  # press 2 µm: no turn
+        obs, *_, info = both(2)
+        deepest = max(deepest, info["indentation_um"])
+    assert info["in_contact"] and info["rotated_deg"] == 0.0 and deepest > 1.0
+    assert obs[col["press_depth"]] == pytest.approx(deepest / 10.0, abs=1e-6)
+    assert obs[col["turn_depth"]] == obs[col["turn_normal_cos"]] == 0.0
+    while env.world.tip_um[1] > env.params.cell.semi_minor_um - 7.0:  # 7 µm, then slide
+        both(2)
+    obs, *_, info = both(4)
+    assert info["rotated_deg"] != 0.0
+    alpha = math.radians(info["contact_angle_deg"])
+    assert obs[col["turn_depth"]] == pytest.approx(info["indentation_um"] / 10.0, abs=1e-6)
+    assert obs[col["turn_normal_cos"]] == pytest.approx(math.cos(alpha), abs=1e-6)
+    assert obs[col["turn_normal_sin"]] == pytest.approx(math.sin(alpha), abs=1e-6)
+    assert obs[col["press_depth"]] == 0.0  # nothing pressed since the turn
+    while info["in_contact"]:  # lift off (the first moves up may turn the cell again)
+        obs, *_, info = both(1)
+    memory = obs[n:].copy()
+    assert memory[0] > 0.0
+    for _ in range(5):  # away from the cell the memory stays
+        obs, *_, info = both(1)
+    assert np.array_equal(obs[n:], memory)
+    obs, _ = env.reset(seed=0)
+    assert not obs[n:].any()  # a new episode forgets
+    with pytest.raises(ValueError, match="stroke_memory"):
+        CellRotationEnv(obs_mode="pixels", stroke_memory=True)
 
 
 def test_out_of_sight_fails():

@@ -70,6 +70,7 @@ def test_demos_writes_a_loadable_dataset(capsys, tmp_path):
         (["evaluate", "--policy", "expert", "--hesitation", "0.2"], "only apply to"),
         (["evaluate", "--policy", "noisy-expert", "--action-noise", "2"], "action_noise"),
         (["evaluate", "--min-start-deg", "180"], "--min-start-deg 180.0: must be in [0, 180)"),
+        (["evaluate", "--policy", "expert", "--field-guard"], "only applies to a DQN checkpoint"),
         (["demos", "--episodes", "0", "--out", "x.npz"], "--episodes 0"),
     ],
 )

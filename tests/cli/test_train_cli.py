@@ -69,6 +69,19 @@ def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
     assert read_csv(out / "episodes.csv")
     policy = make_policy(str(out / "model.pt"))
     assert (policy.obs_mode, policy.stack) == ("state", 4)  # the fast state preset stacks 4
+    res = cellsim(
+        "evaluate", "--policy", str(out / "best.pt"), "--episodes", "3", "--seed", "2",
+        "--field-guard", "--json",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert report["field_guard"] is True and report["out_of_sight_rate"] == 0.0
+    gif = tmp_path / "agent.gif"
+    res = cellsim(
+        "record", "--policy", str(out / "best.pt"), "--out", str(gif), "--max-steps", "30"
+    )
+    assert res.returncode == 0, res.stderr
+    assert gif.read_bytes()[:6] == b"GIF89a"
     fig = tmp_path / "fig.png"
     assert main(["plot", str(out), str(out), "--out", str(fig), "--window", "2"]) == 0
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

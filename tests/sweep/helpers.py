@@ -34,7 +34,7 @@ def tiny_checkpoint(path):
     from agents.dqn.config import preset
     from agents.dqn.networks import make_network
 
-    cfg = preset("fast", "state").replace(hidden_sizes=(16, 16), stack=1)
+    cfg = preset("fast", "state").replace(hidden_sizes=(16, 16), stack=1, stroke_memory=False)
     torch.manual_seed(0)
     net = make_network(cfg.network, (len(STATE_FIELDS),), 5, hidden_sizes=cfg.hidden_sizes)
     save_checkpoint(

@@ -13,7 +13,9 @@ from cellsim.errors import CellsimError
 
 
 def _save(path, obs_mode="state", fields=None, dueling=False):
-    cfg = preset("fast", obs_mode).replace(hidden_sizes=(16, 16), dueling=dueling)
+    cfg = preset("fast", obs_mode).replace(
+        hidden_sizes=(16, 16), dueling=dueling, stroke_memory=False
+    )
     fields = len(STATE_FIELDS) if fields is None else fields
     shape = (cfg.stack, fields) if obs_mode == "state" else (4, 80, 80)
     torch.manual_seed(0)
@@ -134,3 +136,42 @@ def test_epsilon_greedy_evaluation_is_seeded_and_bounded(tmp_path):
     assert set(play(1.0, 6)) == {0, 1, 2, 3, 4}
     with pytest.raises(CellsimError, match=r"^epsilon = 1.5 must be in \[0, 1\]$"):
         load_policy(path, epsilon=1.5)
+
+
+class _Prefers(torch.nn.Module):
+    """A 'network' whose Q-values are always the same: the highest for ``action``."""
+
+    def __init__(self, action: int) -> None:
+        super().__init__()
+        self.q = torch.zeros(5)
+        self.q[action] = 1.0
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.q.expand(x.shape[0], 5)
+
+
+def test_field_guard_never_leaves_the_field_of_view():
+    import cellsim
+    from agents.dqn.checkpoint import DQNPolicy
+    from cellsim.task import FIELD_OF_VIEW_UM
+
+    x1 = FIELD_OF_VIEW_UM[2]
+    env = cellsim.make_env(obs_mode="state", stack=1)
+    obs, _ = env.reset(seed=0, options={"pipette_tip_um": (x1 - 3.0, 0.0)})
+    free = DQNPolicy(_Prefers(4), "state", 1, threads=None)  # always "right"
+    guarded = DQNPolicy(_Prefers(4), "state", 1, threads=None, field_guard=True)
+    for _ in range(3):
+        assert guarded.act(obs, env.unwrapped) == free.act(obs) == 4  # inside: the network's
+        obs, *_ = env.step(4)
+    assert env.unwrapped.world.tip_um[0] == pytest.approx(x1)  # at the edge now
+    assert free.act(obs) == 4  # would fail the episode
+    assert guarded.act(obs, env.unwrapped) != 4
+    randomly = DQNPolicy(_Prefers(4), "state", 1, threads=None, epsilon=1.0, field_guard=True)
+    randomly.reset(np.random.default_rng(0))
+    for _ in range(200):  # random moves along the edge never cross it
+        obs, _, terminated, _, info = env.step(randomly.act(obs, env.unwrapped))
+        assert not info["out_of_sight"]
+        if terminated:
+            break
+    with pytest.raises(ValueError, match="field_guard needs the env"):
+        guarded.act(obs)

@@ -12,7 +12,7 @@ import cellsim.task
 from agents.dqn.checkpoint import load_checkpoint, load_policy
 from agents.dqn.config import preset
 from agents.dqn.logging import read_csv
-from agents.dqn.train import reweigh_force, train
+from agents.dqn.train import reweigh_force, train, with_stroke_memory
 from agents.evaluate import evaluate
 from cellsim.errors import CellsimError
 
@@ -278,6 +278,41 @@ def test_reweigh_force_adds_the_extra_weight_times_each_steps_force():
     assert got["rewards"].dtype == np.float32 and data["rewards"][1] == -0.5  # not in place
     with pytest.raises(CellsimError, match="lack per-step forces"):
         reweigh_force({"rewards": data["rewards"]}, -1.0, "old.npz")
+
+
+def test_stroke_memory_trains_and_evaluates_with_the_memory_fields(tmp_path, expert_demos):
+    from agents.evaluate import run_episode
+
+    result = train(tiny(stroke_memory=True), tmp_path / "run", demos=expert_demos)
+    spec = load_checkpoint(result.checkpoint)["env_spec"]
+    assert spec["obs_shape"] == [4, 17] and spec["env_kwargs"]["stroke_memory"] is True
+    policy = load_policy(result.checkpoint)
+    assert policy.env_options == {"stroke_memory": True}
+    # evaluate builds the env the network needs (a 13-field env would be refused) ...
+    report = evaluate(str(result.checkpoint), episodes=2, seed=5)
+    # ... and plays exactly what the policy plays in a stroke-memory env by hand
+    env = cellsim.make_env(stack=4, obs_mode="state", stroke_memory=True)
+    seeds = [e.seed for e in report.episodes]
+    assert [run_episode(policy, env, s) for s in seeds] == report.episodes
+    with pytest.raises(CellsimError, match="trained on observations of shape"):
+        run_episode(policy, cellsim.make_env(stack=4, obs_mode="state"), seeds[0])
+
+
+def test_stroke_memory_needs_demonstrations_that_stored_it(tmp_path, expert_demos):
+    from agents.demos import DEMOS_FORMAT
+    from agents.dqn.train import load_demo_arrays
+
+    data = load_demo_arrays(expert_demos)
+    full = with_stroke_memory(data)
+    assert full["states"].shape == (len(data["states"]), 17)
+    assert np.array_equal(full["states"][:, 13:], data["memory"])
+    old = tmp_path / "old.npz"
+    arrays = {k: v for k, v in data.items() if k != "memory"}
+    np.savez(old, format=np.array(DEMOS_FORMAT), stack=1, policy="x", **arrays)
+    with pytest.raises(CellsimError, match=r"old\.npz have no stroke memory"):
+        train(tiny(stroke_memory=True), tmp_path / "run", demos=old)
+    with pytest.raises(ValueError, match="stroke_memory"):
+        preset("fast", "pixels").replace(stroke_memory=True)
 
 
 def test_force_weight_scale_logs_the_papers_returns(tmp_path, monkeypatch):
