@@ -14,8 +14,8 @@ and the paper's value. Presets:
   larger updates per env step, demonstrations from the probing expert, a decaying learning rate
   and the best greedy network kept as ``best.pt``; for state observations also 1,000
   demonstration episodes, half the episodes drawn among the scenes that start far from the
-  target, failed scenes replayed in 30% of the others, advantage-learning targets and a
-  discount of 0.98).
+  target, failed scenes replayed in 30% of the others, advantage-learning targets and the
+  env's stroke memory in the state vector).
 
 A configuration is built as preset → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).
@@ -401,10 +401,16 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "margin_weight": 0.3,
             "n_step": 5,  # credit for the slow rotation reward reaches the press that allowed it
             # a greedy agent stuck in a loop (a refused move, "stay", dithering) loses little
-            # per step next to values of ≈ 30: advantage learning and a shorter horizon widen
-            # those action gaps (five seeds: 91.3% mean, 88-94%, against 89.6% without)
+            # per step next to values of ≈ 30: advantage learning widens those action gaps
+            # (five seeds: 91.3% mean, 88-94%, against 89.6% without)
             "advantage_alpha": 0.9,
-            "gamma": 0.98,
+            # the cell's mechanics are not observed, so the depth that turns it must be found
+            # by pressing: the stroke memory keeps it (and the deepest press since), which ends
+            # the loops of re-pressing too shallow; with it the longer horizon of γ = 0.99 (which
+            # lost without it) meets the cell at better heights and sides (five seeds: 97.6%
+            # mean against 96.1% with neither, γ = 0.98)
+            "stroke_memory": True,
+            "gamma": 0.99,
             "pretrain_updates": 3000,
             "learning_starts": 1000,
             # keep exploring "press deeper" while a stroke does not turn the cell

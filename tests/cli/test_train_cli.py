@@ -69,6 +69,7 @@ def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
     assert read_csv(out / "episodes.csv")
     policy = make_policy(str(out / "model.pt"))
     assert (policy.obs_mode, policy.stack) == ("state", 4)  # the fast state preset stacks 4
+    assert policy.env_options == {"stroke_memory": True}  # and remembers the strokes
     res = cellsim(
         "evaluate", "--policy", str(out / "best.pt"), "--episodes", "3", "--seed", "2",
         "--field-guard", "--json",

@@ -25,6 +25,7 @@ def test_paper_preset_is_the_paper():
     assert cfg.hard_start_fraction == 0.0 and cfg.replay_failed_fraction == 0.0
     assert preset("paper", "state").hard_start_fraction == 0.0
     assert preset("fast", "state").hard_start_fraction == 0.5
+    assert preset("fast", "state").stroke_memory and not preset("paper", "state").stroke_memory
 
 
 @pytest.mark.parametrize("name", ["paper", "fast"])
