@@ -342,7 +342,8 @@ class CellRotationEnv(gym.Env):
         res: TaskStep = self.task.step(a)
         self._last = res.move
         self._last_terms = res.reward_terms
-        self._remember(res.move)
+        if self.stroke_memory:
+            self._remember(res.move)
         if self.render_mode == "human":
             self.render()
         info = self._info(self.world, res.move, res.is_success, res.out_of_sight, res.reward_terms)
