@@ -2,9 +2,11 @@
 
 Part 1 — one update (forward of s, s' through the online and target nets, Huber loss, backward,
 clipping, Adam) on a batch of 64, for the ``paper`` (Fig. 4, 4×80×80 uint8), ``nature`` and
-``mlp`` (state vector) networks, with 1 and 2 torch threads, Double DQN on. The anchor is the
-env alone: random-action steps/s of ``CellRotation-v0`` in the same observation mode; the ratio
-says how many env steps one update costs.
+``small`` (the 2013 DQN) and ``mlp`` (state vector) networks, with 1 and 2 torch threads, Double
+DQN on; the pixel networks also with the frames in the channels-first layout their forward pass
+used before it converted them to channels-last (``layout`` column). The anchor is the env alone:
+random-action steps/s of ``CellRotation-v0`` in the same observation mode; the ratio says how
+many env steps one update costs.
 
 Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
 (``--obs pixels`` or ``state``) and its split of the wall time into acting, env, storing,
@@ -44,10 +46,26 @@ def env_steps_per_s(obs_mode: str, stack: int, steps: int = 3000) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def updates_per_s(name: str, shape: tuple[int, ...], threads: int, n: int) -> float:
+class ChannelsFirst(torch.nn.Module):
+    """A pixel network run on channels-first (NCHW) frames, as before the channels-last change."""
+
+    def __init__(self, net: torch.nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values of a ``uint8`` batch, the frames left channels-first."""
+        return self.net.head(self.net.features(obs.float() / 255.0))
+
+
+def updates_per_s(
+    name: str, shape: tuple[int, ...], threads: int, n: int, channels_first: bool = False
+) -> float:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     net = make_network(name, shape, 5)
+    if channels_first:
+        net = ChannelsFirst(net)
     target = copy.deepcopy(net)
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
     if len(shape) == 3:
@@ -83,15 +101,19 @@ def main() -> None:
     modes = ("state", "pixels") if args.obs == "both" else (args.obs,)
 
     print("## Part 1: one update on a batch of 64 (Double DQN, margin loss)\n")
-    print("| network | input | threads | updates/s | anchor: env steps/s | env steps per update |")
-    print("|---|---|---|---|---|---|")
+    cols = ("network", "input", "layout", "threads", "updates/s", "anchor: env steps/s")
+    print("| " + " | ".join(cols) + " | env steps per update |")
+    print("|---|---|---|---|---|---|---|")
     anchors = {m: env_steps_per_s(m, 4 if m == "pixels" else 1) for m in modes}
     for mode in modes:
-        nets = (("paper", (4, 80, 80)), ("nature", (4, 80, 80)))
-        for name, shape in nets if mode == "pixels" else (("mlp", (12,)),):
+        nets = [(n, first) for n in ("paper", "nature", "small") for first in (True, False)]
+        for name, first in nets if mode == "pixels" else [("mlp", False)]:
+            shape = (4, 80, 80) if mode == "pixels" else (12,)
+            layout = "-" if mode == "state" else "channels-first" if first else "channels-last"
             for threads in (1, 2):
-                ups = updates_per_s(name, shape, threads, 40 if mode == "pixels" else 400)
-                print(f"| {name} | {'×'.join(map(str, shape))} | {threads} | {ups:.1f} | "
+                ups = updates_per_s(name, shape, threads, 40 if mode == "pixels" else 400, first)
+                dims = "×".join(map(str, shape))
+                print(f"| {name} | {dims} | {layout} | {threads} | {ups:.1f} | "
                       f"{anchors[mode]:.0f} | {anchors[mode] / ups:.1f} |")  # fmt: skip
 
     demos = args.demos

@@ -71,7 +71,9 @@ class TrainConfig:
     # --- observation and network
     obs_mode: str = _f("pixels", "observation: 'pixels' (stacked 80×80 frames) or 'state'")
     stack: int = _f(4, "frames stacked per observation (paper: 4)")
-    network: str = _f("paper", "Q-network: 'paper' (Fig. 4), 'nature' (Nature DQN) or 'mlp'")
+    network: str = _f(
+        "paper", "Q-network: 'paper' (Fig. 4), 'nature' (Nature DQN), 'small' (2013 DQN) or 'mlp'"
+    )
     hidden_sizes: tuple[int, ...] = _f((256, 256), "hidden widths of the 'mlp' network")
     state_delta_scale: float = _f(
         0.0, "'mlp': also feed the differences of stacked state vectors times this; 0 = off"
@@ -173,11 +175,15 @@ class TrainConfig:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: {rule}")
 
         need(self.obs_mode in ("pixels", "state"), "obs_mode", "expected 'pixels' or 'state'")
-        need(self.network in ("paper", "nature", "mlp"), "network", "expected paper|nature|mlp")
+        need(
+            self.network in ("paper", "nature", "small", "mlp"),
+            "network",
+            "expected paper|nature|small|mlp",
+        )
         if self.obs_mode == "state":
             need(self.network == "mlp", "network", "obs_mode = 'state' needs network = 'mlp'")
         else:
-            need(self.network != "mlp", "network", "obs_mode = 'pixels' needs 'paper' or 'nature'")
+            need(self.network != "mlp", "network", "obs_mode = 'pixels' needs paper|nature|small")
             need(not self.stroke_memory, "stroke_memory", "needs obs_mode = 'state'")
         need(len(self.hidden_sizes) > 0 and min(self.hidden_sizes) > 0, "hidden_sizes", "≥ 1 each")
         for name in (

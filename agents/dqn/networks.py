@@ -1,4 +1,4 @@
-"""Q-networks by name: the paper's Fig. 4 CNN, the Nature-DQN CNN and an MLP for state vectors.
+"""Q-networks by name: the paper's Fig. 4 CNN, the Nature-DQN CNN, a small CNN and an MLP.
 
 Every network maps a batch of observations to one Q-value per action (no activation on the
 output). Pixel networks take the raw ``uint8`` stack ``(B, stack, 80, 80)`` and scale it to
@@ -24,6 +24,7 @@ __all__ = [
     "NatureQNetwork",
     "PaperQNetwork",
     "QEnsemble",
+    "SmallQNetwork",
     "make_network",
 ]
 
@@ -72,19 +73,23 @@ class _FrameQNetwork(nn.Module):
 
     features: nn.Sequential
 
-    def _add_head(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
+    def _add_head(
+        self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False, width: int = 512
+    ) -> None:
         n_features = _conv_out(self.features, obs_shape)
         if dueling:
-            self.head: nn.Module = DuelingHead(n_features, n_actions, hidden=512)
+            self.head: nn.Module = DuelingHead(n_features, n_actions, hidden=width)
         else:
             self.head = nn.Sequential(
-                nn.Linear(n_features, 512), nn.ReLU(), nn.Linear(512, n_actions)
+                nn.Linear(n_features, width), nn.ReLU(), nn.Linear(width, n_actions)
             )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
         x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
-        return self.head(self.features(x))
+        # channels-last frames: on one CPU thread the Fig. 4 network's update is 1.5-1.7× faster
+        # on them (BENCHMARKS.md), the values the same up to rounding
+        return self.head(self.features(x.contiguous(memory_format=torch.channels_last)))
 
 
 class PaperQNetwork(_FrameQNetwork):
@@ -152,6 +157,37 @@ class NatureQNetwork(_FrameQNetwork):
         self._add_head(obs_shape, n_actions, dueling)
 
 
+class SmallQNetwork(_FrameQNetwork):
+    """The first DQN's CNN (Mnih et al. 2013, "Playing Atari with deep RL"): a cheaper update.
+
+    conv 8×8 stride 4, 16 channels → conv 4×4 stride 2, 32 → fully connected 256 → actions,
+    ReLU after every hidden layer, no padding (80×80 gives 19×19 → 8×8, 2048 features). About
+    2.5 M multiply-adds per frame stack against the Fig. 4 network's 5.8 M: on a CPU, where the
+    pixel update is compute-bound, it does about 1.5× the updates in the same time (not the
+    2.3× of the arithmetic: the smaller layers use the CPU less well).
+
+    Parameters
+    ----------
+    obs_shape : sequence of int
+        ``(stack, height, width)``.
+    n_actions : int
+        Number of discrete actions.
+    dueling : bool, default False
+        Split the 256-unit head into value and advantage streams (:class:`DuelingHead`).
+    """
+
+    def __init__(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
+        super().__init__()
+        self.features = nn.Sequential(
+            nn.Conv2d(int(obs_shape[0]), 16, kernel_size=8, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(16, 32, kernel_size=4, stride=2),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        self._add_head(obs_shape, n_actions, dueling, width=256)
+
+
 class MLPQNetwork(nn.Module):
     """A multilayer perceptron on (stacked) state vectors, for ``obs_mode="state"``.
 
@@ -211,11 +247,15 @@ NETWORKS: dict[str, Callable[..., nn.Module]] = {
     "nature": lambda obs_shape, n_actions, dueling=False, **_: NatureQNetwork(
         obs_shape, n_actions, dueling
     ),
+    "small": lambda obs_shape, n_actions, dueling=False, **_: SmallQNetwork(
+        obs_shape, n_actions, dueling
+    ),
     "mlp": MLPQNetwork,
 }
-"""Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN) and ``mlp`` (state)."""
+"""Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN), ``small`` (the 2013
+DQN) and ``mlp`` (state)."""
 
-PIXEL_NETWORKS = frozenset({"paper", "nature"})
+PIXEL_NETWORKS = frozenset({"paper", "nature", "small"})
 """Names of the networks that read image stacks."""
 
 
@@ -255,7 +295,7 @@ def make_network(
 
     Parameters
     ----------
-    name : {"paper", "nature", "mlp"}
+    name : {"paper", "nature", "small", "mlp"}
         Architecture.
     obs_shape : sequence of int
         Shape of one observation (without the batch axis).
