@@ -130,6 +130,11 @@ class TrainConfig:
         "multiplies Eq. 5's force penalty in the training reward only (the agent's and the"
         " demonstrations' transitions); evaluations and the logged returns keep the paper's",
     )
+    exit_penalty: float = _f(
+        0.0,
+        "extra penalty for leaving the field of view, added to Eq. 5's fail term (-2) in the"
+        " training reward only; evaluations and the logged returns keep the paper's",
+    )
     gamma: float = _f(0.99, "discount factor (not in the paper; usual DQN value)")
     learning_rate: float = _f(1e-4, "Adam learning rate (not in the paper)")
     target_update_interval: int = _f(1000, "updates between target-network copies")
@@ -237,6 +242,7 @@ class TrainConfig:
             "time_limit_min",
             "state_delta_scale",
             "force_weight_scale",
+            "exit_penalty",
         ):
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
@@ -443,6 +449,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "ensemble_size": 2,
             # Eq. 5's force term is ≈ 1% of a return: 10× in training presses ≈ 40% less
             "force_weight_scale": 10.0,
+            # Eq. 5 charges leaving the field of view only its fail term, -2 next to a success
+            # worth 20: the agent ran its last stroke out of the field of view 1° short of the
+            # target. 20 more in training (-22 in all) makes that rare (five seeds: 98.9% mean
+            # against 97.6%, three of them 99.5-99.7%)
+            "exit_penalty": 20.0,
             "target_update_interval": 500,
             "buffer_size": 100_000,
             "time_limit_min": 10.0,

@@ -761,7 +761,8 @@ def train(
             t0 = timer.add("act", t0)
             next_obs, reward, terminated, truncated, info = env.step(action)
             t0 = timer.add("env", t0)
-            replay.add(action, reward, next_obs, terminated, truncated)
+            exit_extra = -cfg.exit_penalty if info["out_of_sight"] else 0.0
+            replay.add(action, reward + exit_extra, next_obs, terminated, truncated)
             timer.add("store", t0)
             counters["env_steps"] += 1
             ep["return"] += float(reward) - extra_force_per_n * float(info["force_n"])

@@ -26,6 +26,9 @@ def test_paper_preset_is_the_paper():
     assert preset("paper", "state").hard_start_fraction == 0.0
     assert preset("fast", "state").hard_start_fraction == 0.5
     assert preset("fast", "state").stroke_memory and not preset("paper", "state").stroke_memory
+    # leaving the field of view costs Eq. 5's fail term alone in the paper preset
+    assert preset("paper", "state").exit_penalty == 0.0 == preset("fast", "pixels").exit_penalty
+    assert preset("fast", "state").exit_penalty == 20.0
 
 
 @pytest.mark.parametrize("name", ["paper", "fast"])

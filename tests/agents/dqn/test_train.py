@@ -345,6 +345,43 @@ def test_force_weight_scale_logs_the_papers_returns(tmp_path, monkeypatch):
     assert cfg["force_weight_scale"] == 4.0
 
 
+def test_exit_penalty_is_in_the_replayed_rewards_only(tmp_path, monkeypatch):
+    # the tip starts 1 µm from the right edge of the field of view and every action is random,
+    # so both runs take the same actions and leave the field of view alike (the updates, which
+    # write replay.npz with each checkpoint, do not choose the actions)
+    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (189.0, 189.5))
+    monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (-5.0, 5.0))
+    kw = dict(
+        prior_step1=False,
+        prior_step2=False,
+        epsilon_start=1.0,
+        epsilon_end=1.0,
+        learning_starts=5,
+        train_frequency=1,
+        checkpoint_interval=5,
+        train_env_steps=0,
+        train_episodes=12,
+        max_episode_steps=40,
+        eval_interval_episodes=0,
+        replay_failed_fraction=0.0,
+        hard_start_fraction=0.0,
+    )
+    runs = {}
+    for name, penalty in (("paper", 0.0), ("penalised", 5.0)):
+        out = train(tiny(exit_penalty=penalty, **kw), tmp_path / name).out_dir
+        with np.load(out / "replay.npz") as z:
+            runs[name] = (read_csv(out / "episodes.csv"), z["rewards"].copy(), z["terminated"])
+    (rows_a, rewards_a, term), (rows_b, rewards_b, _) = runs["paper"], runs["penalised"]
+    assert sum(int(r["out_of_sight"]) for r in rows_a) >= 6  # they left the field of view
+    # the logged returns are Eq. 5's; the replay memory has 5 less on each exit, nothing else
+    for a, b in zip(rows_a, rows_b, strict=True):
+        assert float(b["return"]) == pytest.approx(float(a["return"]), abs=1e-9)
+    assert len(rewards_a) == len(rewards_b) and term.sum() >= 3
+    diff = rewards_b - rewards_a
+    np.testing.assert_allclose(diff[term], -5.0, atol=1e-6)  # every ending here is an exit
+    np.testing.assert_allclose(diff[~term], 0.0, atol=1e-6)
+
+
 def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
     tmp_path, expert_demos
 ):
