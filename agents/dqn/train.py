@@ -20,11 +20,12 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    failures are. With ``ema_tau`` > 0 the policy is a Polyak average of the online network
    (:func:`polyak_update`). With ``force_weight_scale`` ≠ 1 the training env's force penalty
    (Eq. 5) is multiplied and the demonstrations' rewards re-weighed from their per-step
-   forces; the logged returns, the evaluations and ``best.pt``'s choice keep the paper's
-   reward. With ``ensemble_size`` N > 1 the N best-evaluated networks are kept
-   (``DIR/snapshots.pt``) and at the end ``best.pt`` becomes a snapshot ensemble: the final
-   network and the N − 1 best before it, acting on their mean Q-values
-   (:class:`agents.dqn.networks.QEnsemble`).
+   forces; with ``exit_penalty`` > 0 the agent's exits from the field of view are stored with
+   that much less reward (the demonstrations have none); the logged returns, the evaluations
+   and ``best.pt``'s choice keep the paper's reward. With ``ensemble_size`` N > 1 the N
+   best-evaluated networks are kept (``DIR/snapshots.pt``) and at the end ``best.pt`` becomes
+   a snapshot ensemble: the final network and the N − 1 best before it, acting on their mean
+   Q-values (:class:`agents.dqn.networks.QEnsemble`).
 
 The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
 (:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
