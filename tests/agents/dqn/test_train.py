@@ -315,24 +315,26 @@ def test_stroke_memory_needs_demonstrations_that_stored_it(tmp_path, expert_demo
         preset("fast", "pixels").replace(stroke_memory=True)
 
 
+# every action random, no demonstrations, no evaluation, every episode a new scene: runs that
+# differ only in how rewards are weighed take the same actions
+RANDOM_ACTIONS = dict(
+    prior_step1=False,
+    prior_step2=False,
+    epsilon_start=1.0,
+    epsilon_end=1.0,
+    train_env_steps=0,
+    eval_interval_episodes=0,
+    replay_failed_fraction=0.0,
+)
+
+
 def test_force_weight_scale_logs_the_papers_returns(tmp_path, monkeypatch):
     # the tip starts touching the cell and every action is random, with no update before the
     # end: both runs take the same actions, so the logged returns (Eq. 5 with the paper's
     # weights) must agree although one run trains on a force penalty 4× the paper's
     monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (64.0, 66.0))
     monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (-5.0, 5.0))
-    kw = dict(
-        prior_step1=False,
-        prior_step2=False,
-        epsilon_start=1.0,
-        epsilon_end=1.0,
-        learning_starts=10**6,
-        train_env_steps=0,
-        train_episodes=3,
-        max_episode_steps=80,
-        eval_interval_episodes=0,
-        replay_failed_fraction=0.0,
-    )
+    kw = dict(RANDOM_ACTIONS, learning_starts=10**6, train_episodes=3, max_episode_steps=80)
     paper = read_csv(train(tiny(**kw), tmp_path / "a").out_dir / "episodes.csv")
     scaled = read_csv(
         train(tiny(force_weight_scale=4.0, **kw), tmp_path / "b").out_dir / "episodes.csv"
@@ -352,18 +354,12 @@ def test_exit_penalty_is_in_the_replayed_rewards_only(tmp_path, monkeypatch):
     monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (189.0, 189.5))
     monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (-5.0, 5.0))
     kw = dict(
-        prior_step1=False,
-        prior_step2=False,
-        epsilon_start=1.0,
-        epsilon_end=1.0,
+        RANDOM_ACTIONS,
         learning_starts=5,
         train_frequency=1,
         checkpoint_interval=5,
-        train_env_steps=0,
         train_episodes=12,
         max_episode_steps=40,
-        eval_interval_episodes=0,
-        replay_failed_fraction=0.0,
         hard_start_fraction=0.0,
     )
     runs = {}
