@@ -8,6 +8,10 @@ used before it converted them to channels-last (``layout`` column). The anchor i
 random-action steps/s of ``CellRotation-v0`` in the same observation mode; the ratio says how
 many env steps one update costs.
 
+Part 1b — the ``fast`` state preset's own update (its batch of 512 stacked 17-field state
+vectors, advantage learning), with the preset's 256×256 MLP and two narrower ones: how many
+updates the 10-minute budget buys depends on this CPU's matrix-multiply speed.
+
 Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
 (``--obs pixels`` or ``state``) and its split of the wall time into acting, env, storing,
 sampling, updating and checkpointing.
@@ -59,37 +63,69 @@ class ChannelsFirst(torch.nn.Module):
 
 
 def updates_per_s(
-    name: str, shape: tuple[int, ...], threads: int, n: int, channels_first: bool = False
+    name: str,
+    shape: tuple[int, ...],
+    threads: int,
+    n: int,
+    channels_first: bool = False,
+    batch_size: int = 64,
+    hidden_sizes: tuple[int, ...] = (256, 256),
+    advantage_alpha: float = 0.0,
 ) -> float:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    net = make_network(name, shape, 5)
+    net = make_network(name, shape, 5, hidden_sizes=hidden_sizes)
     if channels_first:
         net = ChannelsFirst(net)
     target = copy.deepcopy(net)
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+    b = batch_size
     if len(shape) == 3:
-        obs = torch.randint(0, 256, (64, *shape), dtype=torch.uint8)
+        obs = torch.randint(0, 256, (b, *shape), dtype=torch.uint8)
     else:
-        obs = torch.randn(64, *shape)
+        obs = torch.randn(b, *shape)
     batch = TensorBatch(
         obs=obs,
-        actions=torch.randint(0, 5, (64,)),
-        rewards=torch.zeros(64),
-        returns=torch.randn(64),
+        actions=torch.randint(0, 5, (b,)),
+        rewards=torch.zeros(b),
+        returns=torch.randn(b),
         next_obs=obs.flip(0),
-        discounts=torch.full((64,), 0.97),
-        is_demo=torch.arange(64) >= 38,
+        discounts=torch.full((b,), 0.97),
+        is_demo=torch.arange(b) >= b * 6 // 10,
     )
     for i in range(n + 3):
         if i == 3:
             t0 = time.perf_counter()
-        terms = dqn_loss(net, target, batch, double_dqn=True, margin_weight=1.0)
+        terms = dqn_loss(
+            net, target, batch, double_dqn=True, margin_weight=1.0, advantage_alpha=advantage_alpha
+        )
         opt.zero_grad()
         terms.total.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
         opt.step()
     return n / (time.perf_counter() - t0)
+
+
+def state_preset_updates(anchor: float) -> None:
+    """Part 1b: the ``fast`` state preset's own update, with its MLP and with narrower ones."""
+    cfg = preset("fast", "state")
+    env = cellsim.make_env(**cfg.env_kwargs())
+    shape = tuple(env.observation_space.shape)
+    env.close()
+    dims = "×".join(map(str, shape))
+    print(f"\n## Part 1b: the `fast` state preset's update (batch {cfg.batch_size}, input "
+          f"{dims}, Double DQN, advantage learning, margin loss), 1 thread\n")  # fmt: skip
+    print(
+        "| hidden sizes | updates/s | ms per update | anchor: env steps/s | env steps per update |"
+    )
+    print("|---|---|---|---|---|")
+    for hidden in (cfg.hidden_sizes, (192, 192), (128, 128)):
+        ups = updates_per_s(
+            "mlp", shape, 1, 100, batch_size=cfg.batch_size, hidden_sizes=hidden,
+            advantage_alpha=cfg.advantage_alpha,
+        )  # fmt: skip
+        print(f"| {'×'.join(map(str, hidden))} | {ups:.1f} | {1e3 / ups:.1f} | {anchor:.0f} | "
+              f"{anchor / ups:.0f} |")  # fmt: skip
 
 
 def main() -> None:
@@ -115,6 +151,9 @@ def main() -> None:
                 dims = "×".join(map(str, shape))
                 print(f"| {name} | {dims} | {layout} | {threads} | {ups:.1f} | "
                       f"{anchors[mode]:.0f} | {anchors[mode] / ups:.1f} |")  # fmt: skip
+
+    if "state" in modes:
+        state_preset_updates(anchors["state"])
 
     demos = args.demos
     with tempfile.TemporaryDirectory() as tmp:
