@@ -37,8 +37,10 @@ from cellsim.task import RewardWeights
 
 __all__ = [
     "PRESETS",
+    "TUNED_UPDATES",
     "VARIANTS",
     "TrainConfig",
+    "budget_hint",
     "build_config",
     "load_toml",
     "parse_overrides",
@@ -462,6 +464,53 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
 }
 """Preset name → observation mode → field overrides of the :class:`TrainConfig` defaults."""
+
+
+TUNED_UPDATES: dict[tuple[str, str], int] = {("fast", "state"): 58_000}
+"""(preset, obs_mode) → network updates its time limit bought on the machine it was tuned on.
+
+The ``fast`` state preset's results in BENCHMARKS.md (tenth pass) come from runs of 57,000–61,000
+updates in 10 minutes; a CPU with half that matrix-multiply speed made 27,000–32,000 and lost
+1.5 points of success on average (eleventh pass), and 20 minutes there gave the tuned results
+back."""
+
+
+def budget_hint(
+    preset_name: str, obs_mode: str, summary: Mapping[str, Any], time_limit_min: float
+) -> str | None:
+    """A one-line hint when a time-limited run made far fewer updates than its preset was tuned on.
+
+    Parameters
+    ----------
+    preset_name, obs_mode : str
+        The preset and observation the run was configured from.
+    summary : mapping
+        The run's ``summary.json`` (``counters["updates"]``, ``stopped_by_time_limit``).
+    time_limit_min : float
+        The run's ``time_limit_min``.
+
+    Returns
+    -------
+    str or None
+        The hint, naming the time limit that would buy the tuned number of updates on this
+        CPU; None if the preset has no tuned count, the time limit is not the preset's own (one
+        chosen on purpose), the run did not stop on it or made at least 80% of the tuned
+        updates.
+    """
+    tuned = TUNED_UPDATES.get((preset_name, obs_mode))
+    updates = int(summary.get("counters", {}).get("updates", 0))
+    if not tuned or not summary.get("stopped_by_time_limit") or updates <= 0:
+        return None
+    if float(time_limit_min) != preset(preset_name, obs_mode).time_limit_min:
+        return None
+    if updates >= 0.8 * tuned:
+        return None
+    minutes = math.ceil(float(time_limit_min) * tuned / updates)
+    return (
+        f"this CPU made {updates:,} updates in {float(time_limit_min):g} min; the {preset_name}"
+        f" {obs_mode} preset's results (BENCHMARKS.md) come from ≈{tuned:,}: for them, train"
+        f" with --set time_limit_min={minutes}"
+    )
 
 
 def preset(name: str, obs_mode: str = "pixels") -> TrainConfig:

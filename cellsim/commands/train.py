@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise CellsimError("--out DIR is required")
-    from agents.dqn.config import VARIANTS, build_config, parse_overrides
+    from agents.dqn.config import VARIANTS, budget_hint, build_config, parse_overrides
     from agents.dqn.train import train
 
     overrides: dict[str, object] = dict(parse_overrides(args.overrides))
@@ -178,6 +178,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
         print(f"success rate over the last 100 training episodes: {shown}")
         print(f"evaluate with: cellsim evaluate --policy {result.policy_path} --episodes 1000")
+        hint = budget_hint(args.preset, args.obs, s, cfg.time_limit_min)
+        if hint:
+            print(f"note: {hint}")
     return 0
 
 

@@ -3,8 +3,10 @@ from __future__ import annotations
 import pytest
 
 from agents.dqn.config import (
+    TUNED_UPDATES,
     VARIANTS,
     TrainConfig,
+    budget_hint,
     build_config,
     load_toml,
     parse_overrides,
@@ -97,3 +99,24 @@ def test_describe_lists_every_field_with_help():
     text = TrainConfig.describe()
     for name in TrainConfig.__dataclass_fields__:
         assert f"  {name} (default" in text
+
+
+def _summary(updates: int, by_time: bool = True) -> dict:
+    return {"counters": {"updates": updates}, "stopped_by_time_limit": by_time}
+
+
+def test_budget_hint_names_the_time_limit_that_buys_the_tuned_updates():
+    tuned = TUNED_UPDATES[("fast", "state")]
+    # half the tuned updates in 10 minutes: 20 minutes (rounded up) would buy them
+    hint = budget_hint("fast", "state", _summary(tuned // 2 - 100), 10.0)
+    assert hint is not None
+    assert "--set time_limit_min=21" in hint
+    assert f"{tuned // 2 - 100:,} updates in 10 min" in hint
+    # close enough to the tuned count, not stopped by the clock, or an untuned preset: no hint
+    assert budget_hint("fast", "state", _summary(int(0.85 * tuned)), 10.0) is None
+    assert budget_hint("fast", "state", _summary(tuned // 2, by_time=False), 10.0) is None
+    assert budget_hint("paper", "state", _summary(100), 10.0) is None
+    assert budget_hint("fast", "pixels", _summary(100), 60.0) is None
+    assert budget_hint("fast", "state", _summary(0), 10.0) is None
+    # a time limit other than the preset's was chosen on purpose
+    assert budget_hint("fast", "state", _summary(100), 0.5) is None
