@@ -216,9 +216,9 @@ def min_rotation_force(
         F_I.min [N], +inf inside the self-locking zone.
     """
     if all(type(v) is float for v in (alpha_rad, mu_holding, mu_injection, holding_force_n)):
-        s = math.sin(
-            abs(wrap_angle(alpha_rad)) - math.atan(mu_injection) - math.atan(mu_holding)
-        )  # scalar fast path for the per-step world; same formula as below
+        # scalar fast path for the per-step world: the same operations in the same order as
+        # below (near |α| = π the sine's argument cancels, so the order shows in the last digits)
+        s = math.sin(abs(wrap_angle(alpha_rad)) - (math.atan(mu_injection) + math.atan(mu_holding)))
         if s <= 0.0:
             return math.inf
         return mu_holding * holding_force_n / (math.sqrt(1.0 + mu_holding**2) * s)

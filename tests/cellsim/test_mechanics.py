@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from cellsim import mechanics as m
@@ -154,6 +154,8 @@ def test_min_force_grows_with_pressure_and_holding_friction(a, mu_h1, mu_h2, mu_
 
 
 @given(alpha, mu, mu, positive_force, st.floats(0.5, 2.0), st.floats(0.5, 2.0), alpha)
+# near |α| = π the sine's argument cancels: the two paths once differed there by 2e-10 relative
+@example(3.1415926535897927, 1e-6, 1e-6, 1e-3, 1.0, 1.0, 0.0)
 def test_scalar_fast_path_matches_vector_path(a, mu_h, mu_i, f_h, ax, bx, th):
     vec = m.min_rotation_force(np.array([a]), mu_h, mu_i, f_h)[0]
     assert m.min_rotation_force(a, mu_h, mu_i, f_h) == pytest.approx(vec, rel=1e-12, abs=0)
