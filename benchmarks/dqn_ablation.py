@@ -8,8 +8,9 @@ when the preset evaluates during training, else ``model.pt``; SB3's final model)
 same evaluation episodes. Anchors: the scripted experts and the random policy.
 
 Run: ``.venv/bin/python benchmarks/dqn_ablation.py --obs state --minutes 5 --seeds 0,1 --jobs 2``
-(run directories go to ``--out``, default a temporary directory). With ``--jobs 2`` two runs
-share the two cores, each on one torch thread.
+(run directories go to ``--out``, default a temporary directory). The runs trained at the same
+time split the physical cores' torch threads between them: with ``--jobs 2`` on two cores, each
+has one thread.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 
 import cellsim
 from agents.dqn.checkpoint import load_policy
-from agents.dqn.config import VARIANTS, preset
+from agents.dqn.config import VARIANTS, preset, resolve_threads
 from agents.dqn.train import train
 from agents.evaluate import evaluate
 
@@ -73,12 +74,14 @@ def train_sb3(obs_mode: str, minutes: float, seed: int):
     return SB3Policy(model, obs_mode, stack), int(model.num_timesteps)
 
 
-def _run_variant(job: tuple[str, str, int, float, str, str, int]) -> tuple[str, int, int, dict]:
+def _run_variant(
+    job: tuple[str, str, int, float, str, str, int, int],
+) -> tuple[str, int, int, dict]:
     """Train one variant for one seed and evaluate its kept network (a worker process)."""
-    variant, obs, seed, minutes, demos, out, episodes = job
+    variant, obs, seed, minutes, demos, out, episodes, threads = job
     s1, s2 = VARIANTS[variant]
     cfg = preset("fast", obs).replace(
-        prior_step1=s1, prior_step2=s2, seed=seed, time_limit_min=minutes
+        prior_step1=s1, prior_step2=s2, seed=seed, time_limit_min=minutes, torch_threads=threads
     )
     res = train(cfg, Path(out) / f"{obs}-{variant}-seed{seed}", demos=demos)
     best = res.out_dir / "best.pt"
@@ -87,11 +90,11 @@ def _run_variant(job: tuple[str, str, int, float, str, str, int]) -> tuple[str, 
     return variant, seed, steps, evaluate(policy, episodes, EVAL_SEED).summary()
 
 
-def _run_sb3(job: tuple[str, int, float, int]) -> tuple[str, int, int, dict]:
-    obs, seed, minutes, episodes = job
+def _run_sb3(job: tuple[str, int, float, int, int]) -> tuple[str, int, int, dict]:
+    obs, seed, minutes, episodes, threads = job
     import torch
 
-    torch.set_num_threads(1)  # as the cellsim runs: one thread per run on the shared CPU
+    torch.set_num_threads(threads)  # as the cellsim runs: their share of the cores
     policy, steps = train_sb3(obs, minutes, seed)
     return "sb3", seed, steps, evaluate(policy, episodes, EVAL_SEED).summary()
 
@@ -129,14 +132,15 @@ def main() -> None:
             demos = str(out / "demos.npz")
             if not Path(demos).is_file():
                 save_demos(record_demos("probing-expert", 200, seed=10_000), demos)
-        jobs = [(v, args.obs, s, args.minutes, str(demos), str(out), args.episodes)
+        threads = max(1, resolve_threads(0) // args.jobs)
+        jobs = [(v, args.obs, s, args.minutes, str(demos), str(out), args.episodes, threads)
                 for s in seeds for v in VARIANTS]  # fmt: skip
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
             futures = [pool.submit(_run_variant, job) for job in jobs]
             if not args.no_sb3:
-                futures += [pool.submit(_run_sb3, (args.obs, s, args.minutes, args.episodes))
-                            for s in seeds]  # fmt: skip
+                sb3 = [(args.obs, s, args.minutes, args.episodes, threads) for s in seeds]
+                futures += [pool.submit(_run_sb3, job) for job in sb3]
             results = [f.result() for f in futures]
         anchors = [(f"anchor: {name}", evaluate(name, args.episodes, EVAL_SEED).summary())
                    for name in ("expert", "probing-expert", "random")]  # fmt: skip

@@ -9,8 +9,12 @@ random-action steps/s of ``CellRotation-v0`` in the same observation mode; the r
 many env steps one update costs.
 
 Part 1b — the ``fast`` state preset's own update (its batch of 512 stacked 17-field state
-vectors, advantage learning), with the preset's 256×256 MLP and two narrower ones: how many
-updates the 10-minute budget buys depends on this CPU's matrix-multiply speed.
+vectors, advantage learning), with the preset's 256×256 MLP and two narrower ones, on one torch
+thread and on one per physical core (the preset's ``torch_threads = 0``): how many updates the
+10-minute budget buys depends on this CPU's matrix-multiply speed and cores.
+
+Part 1c — choosing one action (one observation through the preset's MLP), with torch and with
+the numpy forward pass acting and greedy evaluations use (``agents.dqn.networks.numpy_forward``).
 
 Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
 (``--obs pixels`` or ``state``) and its split of the wall time into acting, env, storing,
@@ -32,9 +36,9 @@ import torch
 
 import cellsim
 from agents.dqn.buffers import TensorBatch
-from agents.dqn.config import preset
+from agents.dqn.config import preset, resolve_threads
 from agents.dqn.losses import dqn_loss
-from agents.dqn.networks import make_network
+from agents.dqn.networks import make_network, numpy_forward
 from agents.dqn.train import train
 
 
@@ -114,18 +118,52 @@ def state_preset_updates(anchor: float) -> None:
     env.close()
     dims = "×".join(map(str, shape))
     print(f"\n## Part 1b: the `fast` state preset's update (batch {cfg.batch_size}, input "
-          f"{dims}, Double DQN, advantage learning, margin loss), 1 thread\n")  # fmt: skip
+          f"{dims}, Double DQN, advantage learning, margin loss)\n")  # fmt: skip
     print(
-        "| hidden sizes | updates/s | ms per update | anchor: env steps/s | env steps per update |"
+        "| hidden sizes | threads | updates/s | ms per update | anchor: env steps/s |"
+        " env steps per update |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     for hidden in (cfg.hidden_sizes, (192, 192), (128, 128)):
-        ups = updates_per_s(
-            "mlp", shape, 1, 100, batch_size=cfg.batch_size, hidden_sizes=hidden,
-            advantage_alpha=cfg.advantage_alpha,
-        )  # fmt: skip
-        print(f"| {'×'.join(map(str, hidden))} | {ups:.1f} | {1e3 / ups:.1f} | {anchor:.0f} | "
-              f"{anchor / ups:.0f} |")  # fmt: skip
+        for threads in sorted({1, resolve_threads(0)}):
+            ups = updates_per_s(
+                "mlp", shape, threads, 100, batch_size=cfg.batch_size, hidden_sizes=hidden,
+                advantage_alpha=cfg.advantage_alpha,
+            )  # fmt: skip
+            print(f"| {'×'.join(map(str, hidden))} | {threads} | {ups:.1f} | {1e3 / ups:.1f} | "
+                  f"{anchor:.0f} | {anchor / ups:.0f} |")  # fmt: skip
+    torch.set_num_threads(resolve_threads(cfg.torch_threads))
+
+
+def state_preset_acting(anchor: float, n: int = 5000) -> None:
+    """Part 1c: choosing one action with the preset's MLP, torch against numpy."""
+    cfg = preset("fast", "state")
+    env = cellsim.make_env(**cfg.env_kwargs())
+    obs, _ = env.reset(seed=0)
+    env.close()
+    torch.manual_seed(0)
+    net = make_network("mlp", obs.shape, 5, hidden_sizes=cfg.hidden_sizes)
+    fast = numpy_forward(net)
+
+    def torch_act() -> int:
+        with torch.inference_mode():
+            return int(net(torch.as_tensor(obs).unsqueeze(0)).argmax())
+
+    def numpy_act() -> int:
+        return int(np.argmax(fast(obs)))
+
+    assert torch_act() == numpy_act()
+    print("\n## Part 1c: one action of the `fast` state preset's MLP (one observation)\n")
+    print("| forward pass | µs per action | anchor: µs per env step | × env step |")
+    print("|---|---|---|---|")
+    for name, act in (("torch", torch_act), ("numpy (`numpy_forward`)", numpy_act)):
+        for _ in range(100):
+            act()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            act()
+        us = 1e6 * (time.perf_counter() - t0) / n
+        print(f"| {name} | {us:.1f} | {1e6 / anchor:.1f} | {us * anchor / 1e6:.2f} |")
 
 
 def main() -> None:
@@ -154,6 +192,7 @@ def main() -> None:
 
     if "state" in modes:
         state_preset_updates(anchors["state"])
+        state_preset_acting(anchors["state"])
 
     demos = args.demos
     with tempfile.TemporaryDirectory() as tmp:

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.dqn.networks import QEnsemble, make_network
+from agents.dqn.networks import QEnsemble, make_network, numpy_forward
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path
 
@@ -199,6 +199,7 @@ class DQNPolicy:
         self.env_options = dict(env_options or {})
         self.field_guard = bool(field_guard)
         self._rng = np.random.default_rng(0)
+        self._numpy = numpy_forward(self.net)  # the MLPs: ≈ 4× faster one observation at a time
         if threads is not None:
             torch.set_num_threads(int(threads))
 
@@ -216,6 +217,8 @@ class DQNPolicy:
                 f"gives {obs.shape}: retrain it (state vectors have had 13 fields since "
                 "edge_margin was added) or evaluate it with the cellsim that trained it"
             )
+        if self._numpy is not None:
+            return self._numpy(obs)
         return self.net(torch.as_tensor(obs).unsqueeze(0))[0].numpy()
 
     def act(self, obs: np.ndarray, env: Any = None) -> int:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -45,6 +46,7 @@ __all__ = [
     "load_toml",
     "parse_overrides",
     "preset",
+    "resolve_threads",
 ]
 
 
@@ -170,7 +172,12 @@ class TrainConfig:
     )
     # --- run
     seed: int = _f(0, "seed of the run (network init, sampling, exploration, episodes)")
-    torch_threads: int = _f(1, "CPU threads for torch (1 is fastest on a shared 2-core CPU)")
+    torch_threads: int = _f(
+        0,
+        "CPU threads for torch; 0 = one per physical core this process may use"
+        " (OMP_NUM_THREADS if set); runs sharing a CPU should split its cores (1 each for 2"
+        " runs on 2 cores)",
+    )
     checkpoint_interval: int = _f(10_000, "updates between checkpoints (and at the end)")
     log_interval: int = _f(250, "updates between rows of losses.csv")
     random_level_episodes: int = _f(20, "random-policy episodes for the 'random' level of Fig. 5")
@@ -201,13 +208,13 @@ class TrainConfig:
             "gradient_steps",
             "target_update_interval",
             "n_step",
-            "torch_threads",
             "checkpoint_interval",
             "log_interval",
             "ensemble_size",
         ):
             need(getattr(self, name) >= 1, name, "must be ≥ 1")
         for name in (
+            "torch_threads",
             "demo_episodes",
             "pretrain_updates",
             "train_episodes",
@@ -469,10 +476,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 TUNED_UPDATES: dict[tuple[str, str], int] = {("fast", "state"): 58_000}
 """(preset, obs_mode) → network updates its time limit bought on the machine it was tuned on.
 
-The ``fast`` state preset's results in BENCHMARKS.md (tenth pass) come from runs of 57,000–61,000
-updates in 10 minutes; a CPU with half that matrix-multiply speed made 27,000–32,000 and lost
-1.5 points of success on average (eleventh pass), and 20 minutes there gave the tuned results
-back."""
+The ``fast`` state preset's results in BENCHMARKS.md come from runs of 57,000–68,000 updates in
+10 minutes (tenth pass: one torch thread on a fast CPU; twelfth pass: two threads, one per core,
+on a slower one). One thread on a CPU half as fast made 27,000–32,000 and lost about 1.5 points
+of success on average (eleventh pass); 20 minutes there gave the tuned results back."""
 
 
 def budget_hint(
@@ -485,7 +492,8 @@ def budget_hint(
     preset_name, obs_mode : str
         The preset and observation the run was configured from.
     summary : mapping
-        The run's ``summary.json`` (``counters["updates"]``, ``stopped_by_time_limit``).
+        The run's ``summary.json`` (``counters["updates"]``, ``stopped_by_time_limit`` and,
+        named in the hint, ``torch_threads``).
     time_limit_min : float
         The run's ``time_limit_min``.
 
@@ -493,7 +501,8 @@ def budget_hint(
     -------
     str or None
         The hint, naming the time limit that would buy the tuned number of updates on this
-        CPU; None if the preset has no tuned count, the time limit is not the preset's own (one
+        CPU (and ``torch_threads=0`` if the run used fewer threads than the physical cores it
+        may use); None if the preset has no tuned count, the time limit is not the preset's own (one
         chosen on purpose), the run did not stop on it or made at least 80% of the tuned
         updates.
     """
@@ -506,11 +515,59 @@ def budget_hint(
     if updates >= 0.8 * tuned:
         return None
     minutes = math.ceil(float(time_limit_min) * tuned / updates)
-    return (
-        f"this CPU made {updates:,} updates in {float(time_limit_min):g} min; the {preset_name}"
-        f" {obs_mode} preset's results (BENCHMARKS.md) come from ≈{tuned:,}: for them, train"
-        f" with --set time_limit_min={minutes}"
+    threads = summary.get("torch_threads")
+    on = f" on {threads} torch thread{'s' if threads != 1 else ''}" if threads else ""
+    hint = (
+        f"this CPU made {updates:,} updates in {float(time_limit_min):g} min{on}; the"
+        f" {preset_name} {obs_mode} preset's results (BENCHMARKS.md) come from ≈{tuned:,}: for"
+        f" them, train with --set time_limit_min={minutes}"
     )
+    cores = resolve_threads(0)
+    if threads and int(threads) < cores:
+        hint += f" (or with --set torch_threads=0, which uses all {cores} cores)"
+    return hint
+
+
+SYSFS_CPU = Path("/sys/devices/system/cpu")
+"""Where Linux describes each logical CPU's physical core (``cpuN/topology``)."""
+
+
+def resolve_threads(torch_threads: int) -> int:
+    """The number of torch threads a run uses for its ``torch_threads`` setting.
+
+    Parameters
+    ----------
+    torch_threads : int
+        ``TrainConfig.torch_threads``: a count ≥ 1, or 0 for one per physical core.
+
+    Returns
+    -------
+    int
+        ``torch_threads`` itself when ≥ 1. For 0, ``OMP_NUM_THREADS`` when that is set to a
+        positive integer (Ray, SLURM and most schedulers set it to a job's share), else the
+        physical cores among the CPUs this process may run on (its affinity, which containers
+        and ``taskset`` restrict; two hyperthreads of one core count once, as in torch's own
+        default, because a second thread on the same core slows the update down), at least 1.
+        Where the topology cannot be read (no Linux sysfs), the logical CPUs.
+    """
+    if int(torch_threads) >= 1:
+        return int(torch_threads)
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if env.isdigit() and int(env) >= 1:
+        return int(env)
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux: the logical CPUs
+        return max(1, os.cpu_count() or 1)
+    cores = set()
+    for cpu in cpus:
+        topology = SYSFS_CPU / f"cpu{cpu}" / "topology"
+        try:
+            package = (topology / "physical_package_id").read_text().strip()
+            cores.add((package, (topology / "core_id").read_text().strip()))
+        except OSError:  # no sysfs (some containers): count logical CPUs
+            return max(1, len(cpus))
+    return max(1, len(cores))
 
 
 def preset(name: str, obs_mode: str = "pixels") -> TrainConfig:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -26,6 +27,7 @@ __all__ = [
     "QEnsemble",
     "SmallQNetwork",
     "make_network",
+    "numpy_forward",
 ]
 
 
@@ -238,6 +240,88 @@ class MLPQNetwork(nn.Module):
             deltas = (x[:, 1:] - x[:, :-1]).flatten(1) * self.delta_scale
             flat = torch.cat((flat, deltas), dim=1)
         return self.net(flat)
+
+
+def _numpy_layers(module: nn.Module) -> Callable[[np.ndarray], np.ndarray] | None:
+    """``x ↦ module(x)`` in numpy on live views of the weights, for Linear/ReLU stacks only."""
+    if isinstance(module, nn.Linear):
+        # views, not copies: the optimizer's in-place steps show through
+        w = module.weight.detach().numpy().T
+        b = None if module.bias is None else module.bias.detach().numpy()
+        return (lambda x: x @ w) if b is None else (lambda x: x @ w + b)
+    if isinstance(module, nn.ReLU):
+        return lambda x: np.maximum(x, np.float32(0.0))
+    if isinstance(module, nn.Flatten):
+        return lambda x: x.reshape(len(x), -1)
+    if isinstance(module, nn.Sequential):
+        steps = [_numpy_layers(m) for m in module]
+        if any(f is None for f in steps):
+            return None
+
+        def run(x: np.ndarray) -> np.ndarray:
+            for f in steps:
+                x = f(x)
+            return x
+
+        return run
+    if isinstance(module, DuelingHead):
+        value, advantage = _numpy_layers(module.value), _numpy_layers(module.advantage)
+        if value is None or advantage is None:
+            return None
+
+        def dueling(x: np.ndarray) -> np.ndarray:
+            adv = advantage(x)
+            return value(x) + adv - adv.mean(axis=1, keepdims=True)
+
+        return dueling
+    return None
+
+
+def numpy_forward(net: nn.Module) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The Q-values of one observation computed with numpy, for the networks that allow it.
+
+    A state observation is a few dozen numbers: one forward pass of the MLP is ≈ 85,000
+    multiply-adds, which numpy does in ≈ 20 µs where torch's per-module overhead makes it
+    ≈ 80 µs (``benchmarks/dqn_training.py``, Part 1c). Acting and greedy evaluations run one
+    observation at a time, so this is what they use. The function reads the network's
+    parameters through numpy views: updates of the network done in place (optimizer steps,
+    ``load_state_dict``) show through at once.
+
+    Parameters
+    ----------
+    net : torch.nn.Module
+        An :class:`MLPQNetwork` or a :class:`QEnsemble` of them.
+
+    Returns
+    -------
+    callable or None
+        ``f(obs) -> q`` mapping one observation (``float32`` array of the network's
+        observation shape) to its ``(n_actions,)`` Q-values, equal to the torch forward pass
+        up to float32 rounding; None for any other network (the pixel CNNs), which must then
+        be run by torch.
+    """
+    if isinstance(net, QEnsemble):
+        members = [numpy_forward(m) for m in net.members]
+        if any(f is None for f in members):
+            return None
+        scale = np.float32(1.0 / len(members))
+        return lambda obs: sum(f(obs) for f in members) * scale
+    if not isinstance(net, MLPQNetwork):
+        return None
+    body = _numpy_layers(net.net)
+    if body is None:
+        return None
+    delta = np.float32(net.delta_scale)
+
+    def forward(obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        flat = x.reshape(1, -1)
+        if delta > 0.0:
+            deltas = ((x[1:] - x[:-1]) * delta).reshape(1, -1)
+            flat = np.concatenate((flat, deltas), axis=1)
+        return body(flat)[0]
+
+    return forward
 
 
 NETWORKS: dict[str, Callable[..., nn.Module]] = {

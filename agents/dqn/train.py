@@ -52,10 +52,10 @@ import torch
 import cellsim
 from agents.dqn.buffers import FrameReplay, MixedSampler
 from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint, save_checkpoint
-from agents.dqn.config import TrainConfig
+from agents.dqn.config import TrainConfig, resolve_threads
 from agents.dqn.logging import MetricsLogger
 from agents.dqn.losses import dqn_loss
-from agents.dqn.networks import make_network
+from agents.dqn.networks import make_network, numpy_forward
 from agents.dqn.schedules import EpsilonSchedule
 from agents.evaluate import episode_seeds, run_episode
 from cellsim.errors import CellsimError
@@ -386,7 +386,8 @@ def train(
         raise CellsimError(f"variant {cfg.variant!r} needs demonstrations: pass --demos PATH")
 
     # ---- seeding: one numpy Generator for every draw of the loop, torch for the init
-    torch.set_num_threads(cfg.torch_threads)
+    threads = resolve_threads(cfg.torch_threads)
+    torch.set_num_threads(threads)
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
 
@@ -689,7 +690,10 @@ def train(
     if counters["phase"] == "pretrain":
         assert demo_buf is not None
         sampler = MixedSampler(None, demo_buf, cfg.batch_size, 1.0)
-        say(f"step 1: {cfg.pretrain_updates} updates on {demo_buf.n_transitions} demonstrations")
+        say(
+            f"step 1: {cfg.pretrain_updates} updates on {demo_buf.n_transitions} demonstrations"
+            f" ({threads} torch thread{'s' if threads != 1 else ''})"
+        )
         if bar is not None:
             bar.reset(total=cfg.pretrain_updates)
             bar.set_description("step 1 (demos)")
@@ -743,7 +747,7 @@ def train(
 
         obs, scene = new_episode()
         ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
-        online_act = online
+        act_numpy = numpy_forward(online)  # None for the pixel CNNs: torch acts for them
         while True:
             if (cfg.train_episodes and counters["episodes"] >= cfg.train_episodes) or (
                 cfg.train_env_steps and counters["env_steps"] >= cfg.train_env_steps
@@ -756,9 +760,11 @@ def train(
             epsilon = eps_schedule(counters["env_steps"])
             if rng.random() < epsilon:
                 action = int(rng.integers(n_actions))
+            elif act_numpy is not None:
+                action = int(np.argmax(act_numpy(obs)))
             else:
                 with torch.inference_mode():
-                    action = int(online_act(torch.as_tensor(obs).unsqueeze(0)).argmax())
+                    action = int(online(torch.as_tensor(obs).unsqueeze(0)).argmax())
             t0 = timer.add("act", t0)
             next_obs, reward, terminated, truncated, info = env.step(action)
             t0 = timer.add("env", t0)
@@ -842,7 +848,7 @@ def train(
     if eval_env is not None:
         eval_env.close()
 
-    summary = _summary(cfg, counters, timer.totals, recent, stopped_by_time)
+    summary = _summary(cfg, counters, timer.totals, recent, stopped_by_time, threads)
     if ensemble_episodes:
         summary["ensemble_episodes"] = ensemble_episodes  # the final network's first
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
@@ -859,6 +865,7 @@ def _summary(
     totals: Mapping[str, float],
     recent: deque[tuple[bool, bool]],
     stopped_by_time: bool,
+    threads: int,
 ) -> dict[str, Any]:
     def rate(n: str, t: str) -> float | None:
         return totals[n] / totals[t] if totals.get(t) else None
@@ -875,6 +882,7 @@ def _summary(
             for k, v in counters.items()
         },
         "stopped_by_time_limit": stopped_by_time,
+        "torch_threads": threads,
         "pretrain_updates_per_s": rate("pretrain_count", "pretrain_wall"),
         "interact_env_steps_per_s": rate("interact_steps", "interact_wall"),
         "interact_updates_per_s": rate("interact_updates", "interact_wall"),

@@ -11,6 +11,7 @@ from agents.dqn.config import (
     load_toml,
     parse_overrides,
     preset,
+    resolve_threads,
 )
 from cellsim.errors import CellsimError
 from cellsim.task import RewardWeights
@@ -101,8 +102,11 @@ def test_describe_lists_every_field_with_help():
         assert f"  {name} (default" in text
 
 
-def _summary(updates: int, by_time: bool = True) -> dict:
-    return {"counters": {"updates": updates}, "stopped_by_time_limit": by_time}
+def _summary(updates: int, by_time: bool = True, threads: int | None = None) -> dict:
+    summary = {"counters": {"updates": updates}, "stopped_by_time_limit": by_time}
+    if threads is not None:
+        summary["torch_threads"] = threads
+    return summary
 
 
 def test_budget_hint_names_the_time_limit_that_buys_the_tuned_updates():
@@ -120,3 +124,45 @@ def test_budget_hint_names_the_time_limit_that_buys_the_tuned_updates():
     assert budget_hint("fast", "state", _summary(0), 10.0) is None
     # a time limit other than the preset's was chosen on purpose
     assert budget_hint("fast", "state", _summary(100), 0.5) is None
+
+
+def test_budget_hint_names_the_threads_and_suggests_all_cores_when_a_run_used_fewer(monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")  # this "machine" has 2 cores for the run
+    half = TUNED_UPDATES[("fast", "state")] // 2
+    one = budget_hint("fast", "state", _summary(half, threads=1), 10.0)
+    assert "min on 1 torch thread;" in one and "--set torch_threads=0" in one and "all 2" in one
+    two = budget_hint("fast", "state", _summary(half, threads=2), 10.0)
+    assert "min on 2 torch threads;" in two and "torch_threads" not in two.split(";")[1]
+
+
+def _fake_cpus(root, cores):
+    """sysfs topology under ``root``: logical CPU i on physical core ``cores[i]``, package 0."""
+    for cpu, core in enumerate(cores):
+        topology = root / f"cpu{cpu}" / "topology"
+        topology.mkdir(parents=True)
+        (topology / "physical_package_id").write_text("0\n")
+        (topology / "core_id").write_text(f"{core}\n")
+
+
+def test_resolve_threads_counts_physical_cores_of_the_affinity(tmp_path, monkeypatch):
+    import agents.dqn.config as config
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setattr(config.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setattr(config, "SYSFS_CPU", tmp_path / "ht")
+    _fake_cpus(tmp_path / "ht", [0, 0, 1, 1])  # two cores with two hyperthreads each
+    assert resolve_threads(0) == 2
+    monkeypatch.setattr(config, "SYSFS_CPU", tmp_path / "plain")
+    _fake_cpus(tmp_path / "plain", [0, 1, 2, 3])
+    assert resolve_threads(0) == 4
+    monkeypatch.setattr(config.os, "sched_getaffinity", lambda pid: {1, 3}, raising=False)
+    assert resolve_threads(0) == 2  # only the CPUs this process may run on
+    monkeypatch.setattr(config, "SYSFS_CPU", tmp_path / "missing")
+    assert resolve_threads(0) == 2  # no topology: logical CPUs
+    assert resolve_threads(3) == 3  # an explicit count is kept
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # a scheduler's share wins
+    assert resolve_threads(0) == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "many")  # not a count: ignored
+    assert resolve_threads(0) == 2
+    with pytest.raises(ValueError, match=r"torch_threads = -1: must be ≥ 0"):
+        TrainConfig(torch_threads=-1)

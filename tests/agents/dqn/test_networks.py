@@ -1,12 +1,13 @@
 """The MLP's optional differences of stacked state vectors; the dueling head; the small CNN and
-the channels-last layout of the pixel networks."""
+the channels-last layout of the pixel networks; the numpy forward pass used for acting."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
-from agents.dqn.networks import DuelingHead, MLPQNetwork, make_network
+from agents.dqn.networks import DuelingHead, MLPQNetwork, QEnsemble, make_network, numpy_forward
 
 
 def test_stack_differences_are_fed_scaled_and_only_when_asked():
@@ -104,3 +105,39 @@ def test_the_small_network_is_a_training_option_for_pixels_only():
     assert TrainConfig(network="small").network == "small"
     with pytest.raises(ValueError, match="network"):
         TrainConfig(obs_mode="state", network="small")
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{}, {"delta_scale": 50.0}, {"dueling": True}, {"hidden_sizes": (48, 32, 16)}],
+    ids=["plain", "deltas", "dueling", "three-layers"],
+)
+def test_numpy_forward_is_the_torch_forward_and_follows_the_optimizer(kwargs):
+    torch.manual_seed(0)
+    net = make_network("mlp", (4, 17), 5, **{"hidden_sizes": (64, 64), **kwargs})
+    forward = numpy_forward(net)
+    obs = torch.randn(20, 4, 17)
+    want = net(obs).detach().numpy()
+    got = np.stack([forward(o) for o in obs.numpy()])
+    assert got.shape == (20, 5) and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    # the weights are read through views: an optimizer step shows through without a rebuild
+    opt = torch.optim.Adam(net.parameters(), lr=0.05)
+    net(obs).square().mean().backward()
+    opt.step()
+    after = net(obs).detach().numpy()
+    assert np.abs(after - want).max() > 1e-2
+    np.testing.assert_allclose(
+        np.stack([forward(o) for o in obs.numpy()]), after, rtol=1e-5, atol=1e-5
+    )
+
+
+def test_numpy_forward_of_an_ensemble_is_the_mean_and_none_for_pixel_networks():
+    torch.manual_seed(1)
+    members = [make_network("mlp", (4, 17), 5, hidden_sizes=(32, 32)) for _ in range(3)]
+    ensemble = QEnsemble(members)
+    obs = torch.randn(4, 17)
+    got = numpy_forward(ensemble)(obs.numpy())
+    np.testing.assert_allclose(got, ensemble(obs[None])[0].detach().numpy(), rtol=1e-5, atol=1e-6)
+    assert numpy_forward(make_network("small", (4, 80, 80), 5)) is None
+    assert numpy_forward(QEnsemble([members[0], make_network("small", (4, 80, 80), 5)])) is None

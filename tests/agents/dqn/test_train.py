@@ -6,11 +6,12 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 import cellsim
 import cellsim.task
 from agents.dqn.checkpoint import load_checkpoint, load_policy
-from agents.dqn.config import preset
+from agents.dqn.config import preset, resolve_threads
 from agents.dqn.logging import read_csv
 from agents.dqn.train import reweigh_force, train, with_stroke_memory
 from agents.evaluate import evaluate
@@ -93,6 +94,8 @@ def test_run_directory_contents_and_counters(tmp_path, expert_demos):
     assert ckpt["env_spec"]["obs_mode"] == "state" and ckpt["env_spec"]["stack"] == 4
     levels = json.loads((tmp_path / "run" / "levels.json").read_text())
     assert levels["human"]["success"] == 1.0  # the expert's demonstrations
+    # torch_threads = 0: as many torch threads as the cores this process may use
+    assert result.summary["torch_threads"] == resolve_threads(0) == torch.get_num_threads()
     assert np.isfinite(levels["random"]["return"])
 
 
