@@ -453,9 +453,11 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "batch_size": 512,
             "eval_interval_episodes": 50,
             "eval_episodes": 50,
-            # best.pt acts on the mean Q-values of the final and the best-evaluated networks:
-            # fewer loops (the two networks' values err differently)
-            "ensemble_size": 2,
+            # best.pt acts on the mean Q-values of the final and the two best-evaluated
+            # networks: fewer loops (the networks' values err differently), and a final network
+            # that declined late in the run is outvoted (five seeds, full evaluations of the
+            # same runs: 99.2% mean against 98.2% with the final and the best one only)
+            "ensemble_size": 3,
             # Eq. 5's force term is ≈ 1% of a return: 10× in training presses ≈ 40% less
             "force_weight_scale": 10.0,
             # Eq. 5 charges leaving the field of view only its fail term, -2 next to a success
