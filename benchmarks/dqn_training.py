@@ -16,9 +16,14 @@ thread and on one per physical core (the preset's ``torch_threads = 0``): how ma
 Part 1c — choosing one action (one observation through the preset's MLP), with torch and with
 the numpy forward pass acting and greedy evaluations use (``agents.dqn.networks.numpy_forward``).
 
+Part 1d — the pixel preset's state estimator (:mod:`agents.dqn.estimator`): one step-0 update
+(a batch of 128 stacks of 4×80×80 frames, both cores) and reading one stack while acting (one
+thread and both), against the pixel env's own step.
+
 Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
-(``--obs pixels`` or ``state``) and its split of the wall time into acting, env, storing,
-sampling, updating and checkpointing.
+(``--obs pixels`` or ``state``; pixels with a 200-update step 0) and its split of the wall time
+into step 0, acting, env, estimating, storing, sampling, updating, checkpointing and held-out
+evaluations.
 
 Run: ``.venv/bin/python benchmarks/dqn_training.py [--obs pixels|state|both] [--steps 3000]``
 """
@@ -166,6 +171,40 @@ def state_preset_acting(anchor: float, n: int = 5000) -> None:
         print(f"| {name} | {us:.1f} | {1e6 / anchor:.1f} | {us * anchor / 1e6:.2f} |")
 
 
+def estimator_speed(anchor: float) -> None:
+    """Part 1d: the state estimator's step-0 update and its per-step reading of the frames."""
+    from agents.dqn.estimator import StateEstimator
+
+    torch.manual_seed(0)
+    est = StateEstimator(4)
+    opt = torch.optim.Adam(est.parameters(), lr=1e-3)
+    frames = torch.randint(0, 256, (128, 4, 80, 80), dtype=torch.uint8)
+    target = torch.zeros(128, 14)
+    print("\n## Part 1d: the pixel preset's state estimator\n")
+    print("| operation | threads | per second | ms each | anchor: pixel env steps/s | × env step |")
+    print("|---|---|---|---|---|---|")
+
+    def fit_update() -> None:
+        loss = torch.nn.functional.mse_loss(est(frames), target)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    stack = np.zeros((4, 80, 80), np.uint8)
+    rows = [("step-0 update, batch 128", fit_update, 10, resolve_threads(0))]
+    rows += [("reading one stack", lambda: est.estimate(stack), 300, t) for t in (1, 2)]
+    for name, fn, n, threads in rows:
+        torch.set_num_threads(threads)
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        rate = n / (time.perf_counter() - t0)
+        print(f"| {name} | {threads} | {rate:.1f} | {1e3 / rate:.2f} | {anchor:.0f} | "
+              f"{anchor / rate:.0f} |")  # fmt: skip
+    torch.set_num_threads(resolve_threads(0))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--obs", choices=("pixels", "state", "both"), default="both")
@@ -193,6 +232,8 @@ def main() -> None:
     if "state" in modes:
         state_preset_updates(anchors["state"])
         state_preset_acting(anchors["state"])
+    if "pixels" in modes:
+        estimator_speed(anchors["pixels"])
 
     demos = args.demos
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,20 +243,22 @@ def main() -> None:
             demos = str(Path(tmp) / "demos.npz")
             save_demos(record_demos("expert", 20, seed=4321), demos)
         print("\n## Part 2: short `fast` runs of the training loop\n")
-        print("| obs | env steps | updates | env steps/s | updates/s | act | env | store | "
-              "sample | update | checkpoint |")  # fmt: skip
-        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        keys = ("step0", "act", "env", "estimate", "store", "sample", "update", "checkpoint",
+                "evaluate")  # fmt: skip
+        print("| obs | env steps | updates | env steps/s | updates/s | " + " | ".join(keys) + " |")
+        print("|---|---|---|---|---|" + "---|" * len(keys))
         for mode in modes:
             cfg = preset("fast", mode).replace(
                 pretrain_updates=100, train_env_steps=args.steps, time_limit_min=0.0,
                 learning_starts=500, random_level_episodes=0,
                 checkpoint_interval=10**6, save_replay=False,
             )  # fmt: skip
+            if cfg.state_estimator:
+                cfg = cfg.replace(estimator_updates=200, estimator_time_min=0.0)
             res = train(cfg, Path(tmp) / f"run-{mode}", demos=demos)
             s = res.summary
             t = s["time_s"]
             total = sum(t.values())
-            keys = ("act", "env", "store", "sample", "update", "checkpoint")
             split = " | ".join(f"{100 * t[k] / total:.0f}%" for k in keys)
             c = s["counters"]
             print(f"| {mode} | {c['env_steps']} | {c['updates'] - 100} | "

@@ -1,6 +1,7 @@
 """The DQN agent of the paper with two-step prior-knowledge training (Sections II-C and III).
 
-* :mod:`agents.dqn.networks` — Q-networks by name: ``paper`` (Fig. 4), ``nature``, ``mlp``;
+* :mod:`agents.dqn.networks` — Q-networks by name: ``paper`` (Fig. 4), ``nature``, ``small``,
+  ``mlp``;
 * :mod:`agents.dqn.buffers` — replay memory storing each frame once, demonstration buffer, mixed
   batches (paper: 64 per batch, 40% demonstrations);
 * :mod:`agents.dqn.losses` — Huber TD loss with a target network, Double DQN, n-step returns,
@@ -8,7 +9,9 @@
 * :mod:`agents.dqn.schedules` — the ε annealing;
 * :mod:`agents.dqn.config` — :class:`TrainConfig`, presets ``paper`` and ``fast``, TOML;
 * :mod:`agents.dqn.train` — the two-step training loop (``from agents.dqn.train import train``);
-* :mod:`agents.dqn.checkpoint` — ``model.pt`` save/load and :func:`load_policy`.
+* :mod:`agents.dqn.checkpoint` — ``model.pt`` save/load and :func:`load_policy`;
+* :mod:`agents.dqn.estimator` — the ``fast`` pixel preset's state estimator (step 0): a CNN
+  fitted to read the state vector from the frames, and the stroke memory kept from its readings.
 
 Importing this package imports torch.
 """

@@ -15,6 +15,9 @@ key            content
                present it is the checkpoint's policy (:func:`load_policy`)
 ``ensemble``   list of state dicts (only in ``best.pt`` with ``ensemble_size`` > 1): the
                snapshot ensemble whose mean Q-values are the checkpoint's policy
+``estimator``  state dict of the :class:`agents.dqn.estimator.StateEstimator` (only for runs
+               with ``state_estimator``; ``env_spec["q_obs_shape"]`` is then the Q-network's
+               input, the stacked estimates)
 ``target``     state dict of the target network
 ``optimizer``  state dict of Adam
 ``counters``   ``phase`` ("pretrain", "interact" or "done"), ``updates``, ``pretrain_updates``,
@@ -128,7 +131,7 @@ def build_network(checkpoint: Mapping[str, Any], key: str = "network") -> nn.Mod
     try:
         net = make_network(
             cfg["network"],
-            tuple(spec["obs_shape"]),
+            tuple(spec.get("q_obs_shape", spec["obs_shape"])),
             int(spec["n_actions"]),
             hidden_sizes=tuple(cfg.get("hidden_sizes", (256, 256))),
             delta_scale=float(cfg.get("state_delta_scale", 0.0)),
@@ -174,6 +177,10 @@ class DQNPolicy:
         travel limits a manipulator's controller would set): such moves are masked before
         the argmax (and the ε-greedy draw), reading the tip's position from the ``env`` given
         to :meth:`act`. Off, the policy is the network alone, as the paper's agent.
+    estimator : agents.dqn.estimator.StateEstimator, optional
+        For a network trained with ``state_estimator``: the observations are stacks of frames,
+        read into stacked state estimates (:class:`agents.dqn.estimator.EstimatedObservation`,
+        one call per step, restarted by :meth:`reset`) before the network sees them.
     """
 
     def __init__(
@@ -187,6 +194,7 @@ class DQNPolicy:
         obs_shape: tuple[int, ...] | None = None,
         env_options: Mapping[str, Any] | None = None,
         field_guard: bool = False,
+        estimator: nn.Module | None = None,
     ) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
@@ -199,6 +207,11 @@ class DQNPolicy:
         self.env_options = dict(env_options or {})
         self.field_guard = bool(field_guard)
         self._rng = np.random.default_rng(0)
+        self._estimated = None
+        if estimator is not None:
+            from agents.dqn.estimator import EstimatedObservation
+
+            self._estimated = EstimatedObservation(estimator, self.stack)
         self._numpy = numpy_forward(self.net)  # the MLPs: ≈ 4× faster one observation at a time
         if threads is not None:
             torch.set_num_threads(int(threads))
@@ -206,10 +219,12 @@ class DQNPolicy:
     def reset(self, rng: np.random.Generator) -> None:
         """Start an episode; ``rng`` draws the ε-greedy random actions."""
         self._rng = rng
+        if self._estimated is not None:
+            self._estimated.reset()
 
     @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        """Q-values ``(5,)`` of one observation."""
+        """Q-values ``(5,)`` of one observation (with ``estimator``: call once per step)."""
         obs = np.asarray(obs)
         if self.obs_shape is not None and obs.shape != self.obs_shape:
             raise CellsimError(
@@ -217,6 +232,8 @@ class DQNPolicy:
                 f"gives {obs.shape}: retrain it (state vectors have had 13 fields since "
                 "edge_margin was added) or evaluate it with the cellsim that trained it"
             )
+        if self._estimated is not None:
+            obs = self._estimated(obs)
         if self._numpy is not None:
             return self._numpy(obs)
         return self.net(torch.as_tensor(obs).unsqueeze(0))[0].numpy()
@@ -286,6 +303,16 @@ def load_policy(
     key = next(k for k in ("ensemble", "policy", "network") if k in ckpt)
     net = build_network(ckpt, key)
     spec = ckpt["env_spec"]
+    estimator = None
+    if "estimator" in ckpt:
+        from agents.dqn.estimator import StateEstimator
+
+        try:
+            estimator = StateEstimator(int(spec["stack"]))
+            estimator.load_state_dict(ckpt["estimator"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise CellsimError(f"checkpoint's state estimator does not match: {first}") from None
     name = "dqn" if isinstance(path_or_bytes, bytes) else f"dqn:{Path(path_or_bytes).name}"
     try:
         shape = tuple(int(n) for n in spec["obs_shape"])
@@ -293,6 +320,7 @@ def load_policy(
         return DQNPolicy(
             net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon, shape,
             env_options={"stroke_memory": True} if memory else {}, field_guard=field_guard,
+            estimator=estimator,
         )  # fmt: skip
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None

@@ -15,7 +15,9 @@ and the paper's value. Presets:
   and the best greedy network kept as ``best.pt``; for state observations also 1,000
   demonstration episodes, half the episodes drawn among the scenes that start far from the
   target, failed scenes replayed in 30% of the others, advantage-learning targets and the
-  env's stroke memory in the state vector).
+  env's stroke memory in the state vector). For pixel observations ``fast`` first fits a state
+  estimator to the demonstrations' frames (step 0, ``state_estimator``) and then trains as the
+  state preset does on its estimates, with a stroke memory kept from them.
 
 A configuration is built as preset → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).
@@ -83,6 +85,21 @@ class TrainConfig:
         0.0, "'mlp': also feed the differences of stacked state vectors times this; 0 = off"
     )
     dueling: bool = _f(False, "dueling head: separate value and advantage streams (Wang 2016)")
+    state_estimator: bool = _f(
+        False,
+        "pixels: before step 1 (step 0), fit a CNN to read the state vector and whether the"
+        " cell turned from each stack of frames, supervised by the demonstrations' states; the"
+        " Q-network ('mlp') then acts on the last `stack` estimates with a stroke memory kept"
+        " from them (agents.dqn.estimator). The frames stay all the agent sees",
+    )
+    estimator_time_min: float = _f(
+        12.0, "state_estimator: wall-clock minutes of step 0, counted in time_limit_min; 0 = none"
+    )
+    estimator_updates: int = _f(0, "state_estimator: most step 0 updates; 0 = no limit")
+    estimator_batch_size: int = _f(128, "state_estimator: frame stacks per step 0 update")
+    estimator_learning_rate: float = _f(
+        1e-3, "state_estimator: Adam's step 0 rate at the start (falls linearly to a tenth)"
+    )
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
@@ -196,8 +213,18 @@ class TrainConfig:
         )
         if self.obs_mode == "state":
             need(self.network == "mlp", "network", "obs_mode = 'state' needs network = 'mlp'")
+            need(not self.state_estimator, "state_estimator", "needs obs_mode = 'pixels'")
+        elif self.state_estimator:
+            need(self.network == "mlp", "network", "state_estimator = true needs network = 'mlp'")
+            need(self.stack >= 2, "stack", "state_estimator = true needs at least 2 frames")
+            need(
+                self.estimator_time_min > 0 or self.estimator_updates > 0,
+                "estimator_time_min",
+                "set estimator_time_min or estimator_updates",
+            )
         else:
             need(self.network != "mlp", "network", "obs_mode = 'pixels' needs paper|nature|small")
+        if self.obs_mode == "pixels":
             need(not self.stroke_memory, "stroke_memory", "needs obs_mode = 'state'")
         need(len(self.hidden_sizes) > 0 and min(self.hidden_sizes) > 0, "hidden_sizes", "≥ 1 each")
         for name in (
@@ -211,6 +238,7 @@ class TrainConfig:
             "checkpoint_interval",
             "log_interval",
             "ensemble_size",
+            "estimator_batch_size",
         ):
             need(getattr(self, name) >= 1, name, "must be ≥ 1")
         for name in (
@@ -223,6 +251,7 @@ class TrainConfig:
             "epsilon_anneal_frames",
             "random_level_episodes",
             "eval_interval_episodes",
+            "estimator_updates",
         ):
             need(getattr(self, name) >= 0, name, "must be ≥ 0")
         need(self.failed_scenes_kept >= 1, "failed_scenes_kept", "must be ≥ 1")
@@ -241,7 +270,7 @@ class TrainConfig:
             "advantage_alpha",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
-        for name in ("learning_rate", "huber_delta"):
+        for name in ("learning_rate", "huber_delta", "estimator_learning_rate"):
             value = getattr(self, name)
             need(math.isfinite(value) and value > 0, name, "must be > 0")
         for name in (
@@ -252,6 +281,7 @@ class TrainConfig:
             "state_delta_scale",
             "force_weight_scale",
             "exit_penalty",
+            "estimator_time_min",
         ):
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
@@ -277,8 +307,8 @@ class TrainConfig:
 
     @property
     def uses_demos(self) -> bool:
-        """Whether the run needs demonstrations (prior knowledge in either step)."""
-        return self.prior_step1 or self.prior_step2
+        """Whether the run needs demonstrations (prior knowledge in either step, or step 0)."""
+        return self.prior_step1 or self.prior_step2 or self.state_estimator
 
     def env_kwargs(self) -> dict[str, Any]:
         """Arguments of :func:`cellsim.make_env` for this configuration (``stack`` included)."""
@@ -394,6 +424,63 @@ _FAST_COMMON: dict[str, Any] = {
     "lr_end_fraction": 0.1,
 }
 
+_FAST_STATE: dict[str, Any] = {
+    **_FAST_COMMON,
+    "stack": 4,  # the last 4 state vectors: whether the cell turns is visible
+    "network": "mlp",
+    "learning_rate": 1e-3,
+    "margin_weight": 0.3,
+    "n_step": 5,  # credit for the slow rotation reward reaches the press that allowed it
+    # a greedy agent stuck in a loop (a refused move, "stay", dithering) loses little
+    # per step next to values of ≈ 30: advantage learning widens those action gaps
+    # (five seeds: 91.3% mean, 88-94%, against 89.6% without)
+    "advantage_alpha": 0.9,
+    # the cell's mechanics are not observed, so the depth that turns it must be found
+    # by pressing: the stroke memory keeps it (and the deepest press since), which ends
+    # the loops of re-pressing too shallow; with it the longer horizon of γ = 0.99 (which
+    # lost without it) meets the cell at better heights and sides (five seeds: 97.6%
+    # mean against 96.1% with neither, γ = 0.98)
+    "stroke_memory": True,
+    "gamma": 0.99,
+    "pretrain_updates": 3000,
+    "learning_starts": 1000,
+    # keep exploring "press deeper" while a stroke does not turn the cell
+    "epsilon_start": 0.1,
+    "epsilon_end": 0.01,
+    "epsilon_anneal_frames": 100_000,
+    "demo_fraction": 0.2,  # less pull towards the demonstrations' just-past-threshold depth
+    # rotations over 120° (a polar body near the holding pipette) fail most: replay
+    # failed scenes in 30% of the episodes (with edge_margin: 89.6% mean over 5 seeds in
+    # 10 min, against 83.2% over 4 runs without replay)
+    "replay_failed_fraction": 0.3,
+    # every failure starts > 110° away (a third of the scenes): half of the episodes
+    # are new scenes drawn from those (the failures' replay: 30% of the other half)
+    "hard_start_fraction": 0.5,
+    "demo_episodes": 1000,  # when --demos is omitted: ≈ 1 min of probing-expert play
+    # the update, not the env, is the cost: large batches every 8 env steps see 8× more
+    # episodes than one small batch per step in the same time (68% → 87% in 10 min)
+    "train_frequency": 8,
+    "batch_size": 512,
+    "eval_interval_episodes": 50,
+    "eval_episodes": 50,
+    # best.pt acts on the mean Q-values of the final and the two best-evaluated
+    # networks: fewer loops (the networks' values err differently), and a final network
+    # that declined late in the run is outvoted (five seeds, full evaluations of the
+    # same runs: 99.2% mean against 98.2% with the final and the best one only)
+    "ensemble_size": 3,
+    # Eq. 5's force term is ≈ 1% of a return: 10× in training presses ≈ 40% less
+    "force_weight_scale": 10.0,
+    # Eq. 5 charges leaving the field of view only its fail term, -2 next to a success
+    # worth 20: the agent ran its last stroke out of the field of view 1° short of the
+    # target. 20 more in training (-22 in all) makes that rare (five seeds: 98.9% mean
+    # against 97.6%, three of them 99.5-99.7%)
+    "exit_penalty": 20.0,
+    "target_update_interval": 500,
+    "buffer_size": 100_000,
+    "time_limit_min": 10.0,
+    "checkpoint_interval": 5000,
+}
+
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {
         "pixels": {},
@@ -401,75 +488,16 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
     "fast": {
         "pixels": {
-            **_FAST_COMMON,
-            "pretrain_updates": 3000,
-            "learning_starts": 1000,
-            "epsilon_start": 0.05,
-            "epsilon_end": 0.001,
-            "epsilon_anneal_frames": 20_000,
-            "train_frequency": 4,
-            "target_update_interval": 500,
+            # the frames are read into state estimates (step 0), and the state preset learns
+            # on those: a CNN trained end to end on the reward stopped at 61-64% in an hour (90.7%
+            # with this, one seed)
+            **{k: v for k, v in _FAST_STATE.items() if k != "stroke_memory"},
+            "state_estimator": True,
+            "estimator_time_min": 12.0,
             "time_limit_min": 60.0,
-            "checkpoint_interval": 2000,
-            "eval_interval_episodes": 50,
-            "eval_episodes": 20,
+            "eval_interval_episodes": 150,
         },
-        "state": {
-            **_FAST_COMMON,
-            "stack": 4,  # the last 4 state vectors: whether the cell turns is visible
-            "network": "mlp",
-            "learning_rate": 1e-3,
-            "margin_weight": 0.3,
-            "n_step": 5,  # credit for the slow rotation reward reaches the press that allowed it
-            # a greedy agent stuck in a loop (a refused move, "stay", dithering) loses little
-            # per step next to values of ≈ 30: advantage learning widens those action gaps
-            # (five seeds: 91.3% mean, 88-94%, against 89.6% without)
-            "advantage_alpha": 0.9,
-            # the cell's mechanics are not observed, so the depth that turns it must be found
-            # by pressing: the stroke memory keeps it (and the deepest press since), which ends
-            # the loops of re-pressing too shallow; with it the longer horizon of γ = 0.99 (which
-            # lost without it) meets the cell at better heights and sides (five seeds: 97.6%
-            # mean against 96.1% with neither, γ = 0.98)
-            "stroke_memory": True,
-            "gamma": 0.99,
-            "pretrain_updates": 3000,
-            "learning_starts": 1000,
-            # keep exploring "press deeper" while a stroke does not turn the cell
-            "epsilon_start": 0.1,
-            "epsilon_end": 0.01,
-            "epsilon_anneal_frames": 100_000,
-            "demo_fraction": 0.2,  # less pull towards the demonstrations' just-past-threshold depth
-            # rotations over 120° (a polar body near the holding pipette) fail most: replay
-            # failed scenes in 30% of the episodes (with edge_margin: 89.6% mean over 5 seeds in
-            # 10 min, against 83.2% over 4 runs without replay)
-            "replay_failed_fraction": 0.3,
-            # every failure starts > 110° away (a third of the scenes): half of the episodes
-            # are new scenes drawn from those (the failures' replay: 30% of the other half)
-            "hard_start_fraction": 0.5,
-            "demo_episodes": 1000,  # when --demos is omitted: ≈ 1 min of probing-expert play
-            # the update, not the env, is the cost: large batches every 8 env steps see 8× more
-            # episodes than one small batch per step in the same time (68% → 87% in 10 min)
-            "train_frequency": 8,
-            "batch_size": 512,
-            "eval_interval_episodes": 50,
-            "eval_episodes": 50,
-            # best.pt acts on the mean Q-values of the final and the two best-evaluated
-            # networks: fewer loops (the networks' values err differently), and a final network
-            # that declined late in the run is outvoted (five seeds, full evaluations of the
-            # same runs: 99.2% mean against 98.2% with the final and the best one only)
-            "ensemble_size": 3,
-            # Eq. 5's force term is ≈ 1% of a return: 10× in training presses ≈ 40% less
-            "force_weight_scale": 10.0,
-            # Eq. 5 charges leaving the field of view only its fail term, -2 next to a success
-            # worth 20: the agent ran its last stroke out of the field of view 1° short of the
-            # target. 20 more in training (-22 in all) makes that rare (five seeds: 98.9% mean
-            # against 97.6%, three of them 99.5-99.7%)
-            "exit_penalty": 20.0,
-            "target_update_interval": 500,
-            "buffer_size": 100_000,
-            "time_limit_min": 10.0,
-            "checkpoint_interval": 5000,
-        },
+        "state": _FAST_STATE,
     },
 }
 """Preset name → observation mode → field overrides of the :class:`TrainConfig` defaults."""

@@ -5,9 +5,14 @@ Read top to bottom, as CleanRL's ``dqn.py``:
 1. **Setup** — one seeding block (numpy ``Generator`` for everything the loop draws, torch for
    the network init), the env from :func:`cellsim.make_env`, the Q-network and its target, Adam,
    the replay memory (:class:`agents.dqn.buffers.FrameReplay`) and the demonstration buffer.
-2. **Step 1** (``prior_step1``) — ``pretrain_updates`` updates on batches of demonstrations
+2. **Step 0** (``state_estimator``, the ``fast`` pixel preset) — a CNN is fitted to read the
+   state vector from the demonstrations' frames (:func:`agents.dqn.estimator.fit_estimator`,
+   ``estimator_time_min``); from then on the agent's observations are its stacked estimates
+   (:class:`agents.dqn.estimator.EstimatedStateEnv`), the demonstrations' included, and the
+   Q-network is an MLP on them. The fitted estimator is saved in every checkpoint.
+3. **Step 1** (``prior_step1``) — ``pretrain_updates`` updates on batches of demonstrations
    only; no env interaction.
-3. **Step 2** — ε-greedy interaction starting from step 1's network: ``learning_starts``
+4. **Step 2** — ε-greedy interaction starting from step 1's network: ``learning_starts``
    observation frames, then one batch of ``gradient_steps`` updates every ``train_frequency``
    env steps; each batch mixes the agent's replay and (``prior_step2``) a fixed share of
    demonstrations. ε anneals from ``epsilon_start`` to ``epsilon_end`` over
@@ -53,6 +58,12 @@ import cellsim
 from agents.dqn.buffers import FrameReplay, MixedSampler
 from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint, save_checkpoint
 from agents.dqn.config import TrainConfig, resolve_threads
+from agents.dqn.estimator import (
+    EstimatedStateEnv,
+    StateEstimator,
+    estimated_states,
+    fit_estimator,
+)
 from agents.dqn.logging import MetricsLogger
 from agents.dqn.losses import dqn_loss
 from agents.dqn.networks import make_network, numpy_forward
@@ -393,6 +404,11 @@ def train(
 
     # ---- env, networks, optimizer
     env = cellsim.make_env(**cfg.train_env_kwargs())
+    pixel_shape = tuple(env.observation_space.shape)
+    # state_estimator: the agent sees the estimator's reading of the frames (fitted in step 0)
+    estimator = StateEstimator(cfg.stack) if cfg.state_estimator else None
+    if estimator is not None:
+        env = EstimatedStateEnv(env, estimator, cfg.stack)
     # training reward − paper's reward per newton of F_I (0 unless force_weight_scale ≠ 1)
     extra_force_per_n = (cfg.force_weight_scale - 1.0) * RewardWeights().force_per_n
     obs_shape = tuple(env.observation_space.shape)
@@ -415,9 +431,11 @@ def train(
         "env_id": cellsim.ENV_ID,
         "obs_mode": cfg.obs_mode,
         "stack": cfg.stack,
-        "obs_shape": list(obs_shape),
+        "obs_shape": list(pixel_shape),  # what the env gives the policy
         "n_actions": n_actions,
         "env_kwargs": cfg.env_kwargs(),
+        # state_estimator: the Q-network's input, the stacked estimates
+        **({"q_obs_shape": list(obs_shape)} if estimator is not None else {}),
     }
 
     # ---- buffers
@@ -425,24 +443,28 @@ def train(
     demo_buf: FrameReplay | None = None
     if demos is not None:  # also for the human level of the figures
         demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
+    source = demos if isinstance(demos, str | Path) else "in memory"
+
+    def demo_buffer(data: Mapping[str, np.ndarray], obs_mode: str) -> FrameReplay:
+        try:
+            buf = FrameReplay.from_demos(data, obs_mode, cfg.stack, cfg.gamma, cfg.n_step)
+        except ValueError as exc:
+            raise CellsimError(f"demonstrations {demos}: {exc}") from None
+        if buf.frame_shape != frame_shape:
+            raise CellsimError(
+                f"demonstrations have frames of shape {buf.frame_shape}, the env "
+                f"{frame_shape} (obs_mode {cfg.obs_mode!r})"
+            )
+        return buf
+
     if cfg.uses_demos:
         assert demo_data is not None
-        source = demos if isinstance(demos, str | Path) else "in memory"
         if extra_force_per_n:
             demo_data = reweigh_force(demo_data, extra_force_per_n, source)
         if cfg.stroke_memory:
             demo_data = with_stroke_memory(demo_data, source)
-        try:
-            demo_buf = FrameReplay.from_demos(
-                demo_data, cfg.obs_mode, cfg.stack, cfg.gamma, cfg.n_step
-            )
-        except ValueError as exc:
-            raise CellsimError(f"demonstrations {demos}: {exc}") from None
-        if demo_buf.frame_shape != frame_shape:
-            raise CellsimError(
-                f"demonstrations have frames of shape {demo_buf.frame_shape}, the env "
-                f"{frame_shape} (obs_mode {cfg.obs_mode!r})"
-            )
+        if estimator is None:  # state_estimator: built from the estimates after step 0
+            demo_buf = demo_buffer(demo_data, cfg.obs_mode)
     replay = FrameReplay(
         cfg.buffer_size, frame_shape, cfg.stack, env.observation_space.dtype, cfg.gamma, cfg.n_step
     )
@@ -534,6 +556,7 @@ def train(
             "config": cfg.to_dict(),
             "env_spec": env_spec,
             "network": policy_net.state_dict(),
+            **({"estimator": estimator.state_dict()} if estimator is not None else {}),
             "counters": dict(counters),
             "cellsim_version": cellsim.__version__,
         }
@@ -566,7 +589,9 @@ def train(
         t0 = time.perf_counter()
         if eval_env is None:
             eval_env = cellsim.make_env(**cfg.env_kwargs())
-        greedy = DQNPolicy(policy_net, cfg.obs_mode, cfg.stack, threads=None)  # sets eval mode
+        greedy = DQNPolicy(  # sets eval mode; plays the frames through the estimator if any
+            policy_net, cfg.obs_mode, cfg.stack, threads=None, estimator=estimator
+        )
         played = [run_episode(greedy, eval_env, seed) for seed in eval_seeds]
         online.train()
         success = sum(e.success for e in played) / len(played)
@@ -604,6 +629,7 @@ def train(
                 "config": cfg.to_dict(),
                 "env_spec": env_spec,
                 "network": online.state_dict(),
+                **({"estimator": estimator.state_dict()} if estimator is not None else {}),
                 "target": target.state_dict(),
                 **({"policy": policy_net.state_dict()} if policy_net is not online else {}),
                 "optimizer": optimizer.state_dict(),
@@ -684,6 +710,48 @@ def train(
         from tqdm.auto import tqdm
 
         bar = tqdm(dynamic_ncols=True, leave=True, smoothing=0.05)
+
+    # ---- step 0 (state_estimator): learn to read the state from the demonstrations' frames
+    if estimator is not None:
+        assert demo_data is not None
+        t0 = time.perf_counter()
+        if ckpt is not None and "estimator" in ckpt:
+            try:
+                estimator.load_state_dict(ckpt["estimator"])
+            except (RuntimeError, TypeError) as exc:
+                raise CellsimError(f"{ckpt_path}: its estimator does not match: {exc}") from None
+        else:
+            say(
+                f"step 0: fitting the state estimator to {len(demo_data['frames'])} frames "
+                f"for {cfg.estimator_time_min:g} min"
+                + (f" or {cfg.estimator_updates} updates" if cfg.estimator_updates else "")
+            )
+            fit = fit_estimator(
+                demo_data,
+                rng,
+                stack=cfg.stack,
+                batch_size=cfg.estimator_batch_size,
+                learning_rate=cfg.estimator_learning_rate,
+                max_updates=cfg.estimator_updates,
+                time_limit_s=60.0 * cfg.estimator_time_min,
+                log=say,
+            )
+            estimator.load_state_dict(fit.estimator.state_dict())
+            report = {"updates": fit.updates, "seconds": round(fit.seconds, 1), **fit.validation}
+            atomic_write_text(out / "estimator.json", json.dumps(report, indent=2) + "\n")
+            v = fit.validation
+            say(
+                f"step 0: {fit.updates} updates in {fit.seconds / 60:.1f} min; held-out frames:"
+                f" polar body {v['polar_mae_deg']:.2f}°, indentation {v['indentation_mae_um']:.2f}"
+                f" µm, turned {v['turned_accuracy']:.1%} right → {out / 'estimator.json'}"
+            )
+        estimator.eval()
+        if cfg.prior_step1 or cfg.prior_step2:  # the demonstrations as the agent would see them
+            states = estimated_states(estimator, demo_data["frames"], demo_data["episode_start"])
+            demo_buf = demo_buffer({**demo_data, "states": states}, "state")
+        timer.add("step0", t0)
+        if ckpt is None:
+            save()  # a kill in step 1 keeps the fitted estimator
 
     # ---- step 1: demonstrations only, no env interaction
     stopped_by_time = False
@@ -848,6 +916,10 @@ def train(
     if eval_env is not None:
         eval_env.close()
 
+    if estimator is not None:  # the estimator's share of the env time, as its own section
+        seconds = env.estimate_seconds
+        timer.totals["estimate"] = seconds
+        timer.totals["env"] = timer.totals.get("env", 0.0) - seconds
     summary = _summary(cfg, counters, timer.totals, recent, stopped_by_time, threads)
     if ensemble_episodes:
         summary["ensemble_episodes"] = ensemble_episodes  # the final network's first
@@ -870,7 +942,8 @@ def _summary(
     def rate(n: str, t: str) -> float | None:
         return totals[n] / totals[t] if totals.get(t) else None
 
-    sections = ("act", "env", "store", "sample", "update", "checkpoint", "evaluate")
+    sections = ("step0", "act", "env", "estimate", "store", "sample", "update", "checkpoint",
+                "evaluate")  # fmt: skip
     return {
         "format": CHECKPOINT_FORMAT,
         "variant": cfg.variant,

@@ -13,18 +13,22 @@ CellRotation-v0 (ε-greedy), every batch keeping a share of demonstrations (pape
 
 Presets: 'paper' is the paper's settings (4×80×80 pixels, Fig. 4 network, 1,000,000 step-1
 updates, 9,000 episodes, replay 50,000, ε 0.2 → 0.0001 over 200,000 frames; many hours on a
-CPU); 'fast' is a shorter set tuned on a 2-core CPU: a 10-minute budget with --obs state
-(81-87% success there, 3 seeds), 60 minutes with pixels (wall-clock, both steps included). Any
-parameter can be changed with --set key=value (repeatable) or a TOML file (--config);
---help-params lists them all with units and the paper's values.
+CPU); 'fast' is a shorter set tuned on a 2-core CPU: a 10-minute budget with --obs state (99.2%
+success on average over 5 seeds there), 60 minutes with pixels (wall-clock, all steps included;
+90.7% on one seed). With pixels, 'fast' adds a step 0 before step 1: a CNN is fitted to read the
+state vector from the demonstrations' frames (state_estimator), and the agent learns on its
+estimates; the frames stay all it sees. Any parameter can be changed with --set key=value
+(repeatable) or a TOML file (--config); --help-params lists them all with units and the paper's
+values.
 
-Writes into --out: model.pt (checkpoint: network, config, env spec; also what --resume needs),
-best.pt (the network of the best greedy evaluation on held-out episodes, when
-eval_interval_episodes > 0 as in the fast preset: the one to deploy), replay.npz, episodes.csv,
-losses.csv and evaluations.csv (metrics), levels.json (human and random levels for
-`cellsim plot`), config.json, summary.json, demos.npz (when recorded here), and tb/ with
---tensorboard. Without --demos, demonstrations are first recorded with the preset's
-demo_policy (fast: the probing expert, which like the agent does not see the mechanics)."""
+Writes into --out: model.pt (checkpoint: network, config, env spec, the state estimator if any;
+also what --resume needs), best.pt (the network of the best greedy evaluation on held-out
+episodes, when eval_interval_episodes > 0 as in the fast preset: the one to deploy), replay.npz,
+episodes.csv, losses.csv and evaluations.csv (metrics), estimator.json (step 0's errors on
+held-out frames, with pixels and 'fast'), levels.json (human and random levels for `cellsim
+plot`), config.json, summary.json, demos.npz (when recorded here), and tb/ with --tensorboard.
+Without --demos, demonstrations are first recorded with the preset's demo_policy (fast: the
+probing expert, which like the agent does not see the mechanics)."""
 
 EPILOG = """\
 examples:

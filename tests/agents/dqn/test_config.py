@@ -30,7 +30,7 @@ def test_paper_preset_is_the_paper():
     assert preset("fast", "state").hard_start_fraction == 0.5
     assert preset("fast", "state").stroke_memory and not preset("paper", "state").stroke_memory
     # leaving the field of view costs Eq. 5's fail term alone in the paper preset
-    assert preset("paper", "state").exit_penalty == 0.0 == preset("fast", "pixels").exit_penalty
+    assert preset("paper", "state").exit_penalty == 0.0 == preset("paper", "pixels").exit_penalty
     assert preset("fast", "state").exit_penalty == 20.0
 
 
@@ -39,7 +39,9 @@ def test_paper_preset_is_the_paper():
 def test_presets_are_valid_for_both_observations(name, obs):
     cfg = preset(name, obs)
     assert cfg.obs_mode == obs
-    assert (cfg.network == "mlp") == (obs == "state")
+    # the fast pixel preset's Q-network is an MLP on the state estimator's reading of the frames
+    assert (cfg.network == "mlp") == (obs == "state" or cfg.state_estimator)
+    assert cfg.state_estimator == ((name, obs) == ("fast", "pixels"))
     assert TrainConfig.from_dict(cfg.to_dict()) == cfg
 
 
