@@ -83,6 +83,8 @@ def _run_variant(
     cfg = preset("fast", obs).replace(
         prior_step1=s1, prior_step2=s2, seed=seed, time_limit_min=minutes, torch_threads=threads
     )
+    if cfg.state_estimator:  # step 0 keeps the preset's share of the budget (12 of 60 minutes)
+        cfg = cfg.replace(estimator_time_min=minutes / 5)
     res = train(cfg, Path(out) / f"{obs}-{variant}-seed{seed}", demos=demos)
     best = res.out_dir / "best.pt"
     policy = load_policy(best if best.is_file() else res.checkpoint)

@@ -72,6 +72,8 @@ def main() -> int:
     train_args = ["train", "--preset", "fast", "--obs", args.obs, "--demos", str(demos),
                   "--out", str(run_dir), "--seed", str(args.seed),
                   "--set", f"time_limit_min={args.minutes}"]  # fmt: skip
+    if preset("fast", args.obs).state_estimator:  # step 0: the preset's 12 of 60 minutes
+        train_args += ["--set", f"estimator_time_min={args.minutes / 5:g}"]
     if (run_dir / "model.pt").is_file():
         train_args.append("--resume")  # an earlier invocation was interrupted (or finished)
     code = cellsim(train_args)

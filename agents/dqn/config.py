@@ -222,6 +222,11 @@ class TrainConfig:
                 "estimator_time_min",
                 "set estimator_time_min or estimator_updates",
             )
+            need(
+                self.time_limit_min <= 0 or self.estimator_time_min < self.time_limit_min,
+                "estimator_time_min",
+                f"step 0 must leave steps 1 and 2 some of time_limit_min = {self.time_limit_min:g}",
+            )
         else:
             need(self.network != "mlp", "network", "obs_mode = 'pixels' needs paper|nature|small")
         if self.obs_mode == "pixels":

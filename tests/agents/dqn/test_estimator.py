@@ -162,6 +162,9 @@ def test_config_checks_the_estimator_settings():
         cfg.replace(network="paper")
     with pytest.raises(ValueError, match="estimator_time_min"):
         cfg.replace(estimator_time_min=0.0, estimator_updates=0)
+    with pytest.raises(ValueError, match="step 0 must leave steps 1 and 2 some"):
+        cfg.replace(time_limit_min=10.0)  # step 0 alone takes 12 minutes
+    assert cfg.replace(time_limit_min=10.0, estimator_time_min=2.0).estimator_time_min == 2.0
     with pytest.raises(ValueError, match=r"stack.*at least 2"):
         cfg.replace(stack=1)
 
