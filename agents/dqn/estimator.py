@@ -292,6 +292,17 @@ def turn_labels(memory: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
     return labels
 
 
+def _estimate_stacks(
+    estimator: StateEstimator, frames: np.ndarray, stacks: np.ndarray, batch_size: int = 512
+) -> np.ndarray:
+    """:meth:`StateEstimator.estimate` of ``frames[stacks]``, gathered one batch at a time."""
+    chunks = [
+        estimator.estimate(frames[stacks[i : i + batch_size]], batch_size)
+        for i in range(0, len(stacks), batch_size)
+    ]
+    return np.concatenate(chunks) if chunks else np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)
+
+
 def estimated_states(
     estimator: StateEstimator,
     frames: np.ndarray,
@@ -318,13 +329,7 @@ def estimated_states(
     """
     starts = np.asarray(episode_start, dtype=np.int64)
     stacks = _stack_indices(starts, len(frames), estimator.stack)
-    est = np.concatenate(
-        [
-            estimator.estimate(frames[stacks[i : i + batch_size]], batch_size)
-            for i in range(0, len(frames), batch_size)
-        ]
-        or [np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)]
-    )
+    est = _estimate_stacks(estimator, frames, stacks, batch_size)
     out = np.zeros((len(frames), len(OBS_FIELDS)), dtype=np.float32)
     is_start = np.zeros(len(frames), dtype=bool)
     is_start[starts] = True
@@ -543,7 +548,7 @@ def fit_estimator(
     seconds = time.perf_counter() - t0
     est.eval()
 
-    pred = est.estimate(frames[stacks[val_idx]])
+    pred = _estimate_stacks(est, frames, stacks[val_idx])  # not all held-out stacks at once
     true = targets[val_idx]
     mae = {name: float(np.mean(np.abs(pred[:, j] - true[:, j]))) for j, name in
            enumerate(ESTIMATED_FIELDS[:-1])}  # fmt: skip
