@@ -361,9 +361,19 @@ class CellRotationEnv(gym.Env):
             self._memory[3] = max(self._memory[3], m.indentation_um / 10.0)
 
     def _observe(self) -> np.ndarray:
-        world = self.world
         if self.obs_mode == "pixels":
-            return self._frames.abstract_frame(world)
+            return self._frames.abstract_frame(self.world)
+        return self.state_vector()
+
+    def state_vector(self) -> np.ndarray:
+        """The state observation of the current scene, whatever ``obs_mode`` is.
+
+        The 13 fields of :data:`STATE_FIELDS` (then the 4 of :data:`MEMORY_FIELDS` with
+        ``stroke_memory=True``), as ``obs_mode="state"`` returns them. With pixels this is the
+        simulator's label of the frame the agent sees, as a perception model's training target
+        (``agents.dqn.estimator``); it is not part of the pixel observation.
+        """
+        world = self.world
         m = self._last
         x, y = world.tip_um
         phi = world.polar_angle_rad

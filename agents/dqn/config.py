@@ -100,6 +100,18 @@ class TrainConfig:
     estimator_learning_rate: float = _f(
         1e-3, "state_estimator: Adam's step 0 rate at the start (falls linearly to a tenth)"
     )
+    estimator_tune_interval: int = _f(
+        0,
+        "state_estimator: in step 2, one more estimator update every this many env steps, on"
+        " the frames the agent visits (labelled by the simulator) and the demonstrations'"
+        " half and half; 0 = the estimator stays as step 0 left it",
+    )
+    estimator_tune_batch_size: int = _f(
+        64, "state_estimator: frame stacks per step 2 estimator update (half visited)"
+    )
+    estimator_tune_capacity: int = _f(
+        20_000, "state_estimator: visited frame stacks kept for those updates (one in two)"
+    )
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
@@ -229,6 +241,12 @@ class TrainConfig:
             )
         else:
             need(self.network != "mlp", "network", "obs_mode = 'pixels' needs paper|nature|small")
+        if not self.state_estimator:
+            need(
+                self.estimator_tune_interval == 0,
+                "estimator_tune_interval",
+                "needs state_estimator = true",
+            )
         if self.obs_mode == "pixels":
             need(not self.stroke_memory, "stroke_memory", "needs obs_mode = 'state'")
         need(len(self.hidden_sizes) > 0 and min(self.hidden_sizes) > 0, "hidden_sizes", "≥ 1 each")
@@ -244,8 +262,10 @@ class TrainConfig:
             "log_interval",
             "ensemble_size",
             "estimator_batch_size",
+            "estimator_tune_capacity",
         ):
             need(getattr(self, name) >= 1, name, "must be ≥ 1")
+        need(self.estimator_tune_batch_size >= 2, "estimator_tune_batch_size", "must be ≥ 2")
         for name in (
             "torch_threads",
             "demo_episodes",
@@ -257,6 +277,7 @@ class TrainConfig:
             "random_level_episodes",
             "eval_interval_episodes",
             "estimator_updates",
+            "estimator_tune_interval",
         ):
             need(getattr(self, name) >= 0, name, "must be ≥ 0")
         need(self.failed_scenes_kept >= 1, "failed_scenes_kept", "must be ≥ 1")

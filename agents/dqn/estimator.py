@@ -48,8 +48,10 @@ __all__ = [
     "EstimatedObservation",
     "EstimatedStateEnv",
     "EstimatorFit",
+    "EstimatorTuner",
     "StateEstimator",
     "StrokeTracker",
+    "VisitedFrames",
     "estimated_states",
     "fit_estimator",
     "frame_moments",
@@ -292,6 +294,26 @@ def turn_labels(memory: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
     return labels
 
 
+def _targets(data: Mapping[str, np.ndarray]) -> np.ndarray:
+    """``(F, 14)`` float32 targets of recorded frames: the 13 state fields, then "turned"."""
+    starts = np.asarray(data["episode_start"], dtype=np.int64)
+    return np.concatenate(
+        [
+            np.asarray(data["states"], dtype=np.float32)[:, :_N_STATE],
+            turn_labels(data["memory"], starts)[:, None].astype(np.float32),
+        ],
+        axis=1,
+    )
+
+
+def _loss(estimator: StateEstimator, frames: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Step 0's loss: MSE on the standardised fields, binary cross-entropy on "turned"."""
+    out = estimator(frames)
+    return nn.functional.mse_loss(
+        out[:, :-1], targets[:, :-1]
+    ) + nn.functional.binary_cross_entropy_with_logits(out[:, -1], targets[:, -1])
+
+
 def _estimate_stacks(
     estimator: StateEstimator, frames: np.ndarray, stacks: np.ndarray, batch_size: int = 512
 ) -> np.ndarray:
@@ -386,9 +408,16 @@ class EstimatedStateEnv(gym.Wrapper):
     wrapped env's.
     """
 
-    def __init__(self, env: gym.Env, estimator: StateEstimator, stack: int) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        estimator: StateEstimator,
+        stack: int,
+        visited: VisitedFrames | None = None,
+    ) -> None:
         super().__init__(env)
         self._estimate = EstimatedObservation(estimator, stack)
+        self.visited = visited
         shape = (int(stack), len(OBS_FIELDS)) if int(stack) > 1 else (len(OBS_FIELDS),)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
 
@@ -401,12 +430,136 @@ class EstimatedStateEnv(gym.Wrapper):
         """Reset the wrapped env and the estimates; the first observation's estimate."""
         obs, info = self.env.reset(**kwargs)
         self._estimate.reset()
+        if self.visited is not None:
+            self.visited.offer(obs, self.env.unwrapped.state_vector(), turned=False)
         return self._estimate(obs), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Step the wrapped env; its reward, ends and info with the estimated observation."""
         obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.visited is not None:
+            turned = bool(info["in_contact"]) and info["rotated_deg"] != 0.0
+            self.visited.offer(obs, self.env.unwrapped.state_vector(), turned)
         return self._estimate(obs), reward, terminated, truncated, info
+
+
+class VisitedFrames:
+    """The frame stacks the agent visits, with the simulator's labels: a ring of ``capacity``.
+
+    The demonstrations show the estimator only the expert's scenes; the agent's own (a stroke
+    that runs wide, a tip near the edge of the field of view) are where it errs most. Kept
+    while the agent trains (:class:`EstimatedStateEnv` ``visited=``), they let
+    :class:`EstimatorTuner` go on fitting the estimator on them (DAgger, Ross et al. 2011, for
+    perception). The labels come from the simulator
+    (:meth:`cellsim.env.CellRotationEnv.state_vector`), as step 0's do.
+
+    Parameters
+    ----------
+    capacity : int
+        Stacks kept (the oldest are overwritten); ``stack·H·W`` bytes each.
+    stack, frame_size : int
+        Shape of a stack: ``(stack, frame_size, frame_size)``.
+    every : int, default 2
+        Keep one offered stack in ``every`` (neighbouring frames are nearly alike).
+    """
+
+    def __init__(self, capacity: int, stack: int, frame_size: int = FRAME_SIZE_PX, every: int = 2):
+        if int(capacity) < 1 or int(every) < 1:
+            raise ValueError(f"capacity = {capacity!r} and every = {every!r} must be ≥ 1")
+        self.capacity, self.every = int(capacity), int(every)
+        self.frames = np.zeros((self.capacity, int(stack), frame_size, frame_size), np.uint8)
+        self.targets = np.zeros((self.capacity, len(ESTIMATED_FIELDS)), np.float32)
+        self.offered = 0  # stacks offered so far
+        self.stored = 0  # stacks stored so far (the next goes to stored % capacity)
+
+    def __len__(self) -> int:
+        return min(self.stored, self.capacity)
+
+    def offer(self, frames: np.ndarray, state: np.ndarray, turned: bool) -> None:
+        """Offer one stack and its labels (the state vector's first 13 fields, "turned")."""
+        self.offered += 1
+        if (self.offered - 1) % self.every:
+            return
+        i = self.stored % self.capacity
+        self.frames[i] = frames
+        self.targets[i, :-1] = np.asarray(state, dtype=np.float32)[:_N_STATE]
+        self.targets[i, -1] = float(turned)
+        self.stored += 1
+
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` stacks and their ``(n, 14)`` targets, drawn uniformly with replacement."""
+        if not len(self):
+            raise ValueError("no visited frames to sample")
+        idx = rng.integers(len(self), size=int(n))
+        return self.frames[idx], self.targets[idx]
+
+
+class EstimatorTuner:
+    """Go on fitting a state estimator while the agent trains: half visited frames, half demos.
+
+    One :meth:`update` is a gradient step of step 0's loss on ``batch_size`` stacks, half
+    drawn from :class:`VisitedFrames` and half from the demonstrations' frames (so that the
+    expert's scenes are not forgotten), with its own Adam at step 0's final learning rate.
+
+    Parameters
+    ----------
+    estimator : StateEstimator
+        The fitted estimator; updated in place (the agent's observations follow at once).
+    data : mapping of str to numpy.ndarray
+        The demonstrations it was fitted to (``frames``, ``states``, ``memory``,
+        ``episode_start``).
+    visited : VisitedFrames
+        The agent's labelled stacks.
+    batch_size : int
+        Stacks per update (half from each source).
+    learning_rate : float
+        Adam's rate.
+    """
+
+    def __init__(
+        self,
+        estimator: StateEstimator,
+        data: Mapping[str, np.ndarray],
+        visited: VisitedFrames,
+        batch_size: int,
+        learning_rate: float,
+    ) -> None:
+        if int(batch_size) < 2:
+            raise ValueError(f"batch_size = {batch_size!r}: the tuner needs at least 2 stacks")
+        self.estimator, self.visited = estimator, visited
+        self.frames = np.asarray(data["frames"])
+        starts = np.asarray(data["episode_start"], dtype=np.int64)
+        self.stacks = _stack_indices(starts, len(self.frames), estimator.stack)
+        self.targets = _targets(data)
+        self.n_visited = int(batch_size) // 2
+        self.n_demo = int(batch_size) - self.n_visited
+        self.optimizer = torch.optim.Adam(estimator.parameters(), lr=learning_rate)
+        self.updates = 0
+        self.seconds = 0.0  # spent in updates [s]
+
+    def _normalise(self, targets: np.ndarray) -> torch.Tensor:
+        est = self.estimator
+        y = torch.from_numpy(np.asarray(targets, dtype=np.float32))
+        return (y - est.target_mean) / est.target_scale  # the turned column: mean 0, scale 1
+
+    def update(self, rng: np.random.Generator) -> float:
+        """One gradient step (none while no frame was visited); returns the loss."""
+        if not len(self.visited):
+            return math.nan
+        t0 = time.perf_counter()
+        frames_v, targets_v = self.visited.sample(rng, self.n_visited)
+        idx = rng.integers(len(self.frames), size=self.n_demo)
+        x = torch.from_numpy(np.concatenate([frames_v, self.frames[self.stacks[idx]]]))
+        y = self._normalise(np.concatenate([targets_v, self.targets[idx]]))
+        self.estimator.train()
+        loss = _loss(self.estimator, x, y)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.estimator.eval()
+        self.updates += 1
+        self.seconds += time.perf_counter() - t0
+        return float(loss.detach())
 
 
 @dataclass(frozen=True)
@@ -488,13 +641,7 @@ def fit_estimator(
     starts = np.asarray(data["episode_start"], dtype=np.int64)
     if len(starts) < 2:
         raise CellsimError("the state estimator needs demonstrations of at least 2 episodes")
-    targets = np.concatenate(
-        [
-            np.asarray(data["states"], dtype=np.float32)[:, :_N_STATE],
-            turn_labels(data["memory"], starts)[:, None].astype(np.float32),
-        ],
-        axis=1,
-    )
+    targets = _targets(data)
     stacks = _stack_indices(starts, len(frames), stack)
     episode = np.searchsorted(starts, np.arange(len(frames)), side="right") - 1
     n_val = max(1, round(validation_fraction * len(starts)))
@@ -516,7 +663,6 @@ def fit_estimator(
         est.moment_scale.copy_(m.std(0) + 1e-4)
     optimizer = torch.optim.Adam(est.parameters(), lr=learning_rate)
     norm_targets = torch.from_numpy((targets - mean) / scale)
-    mse, bce = nn.MSELoss(), nn.BCEWithLogitsLoss()
 
     t0 = time.perf_counter()
     updates, next_log = 0, 30.0
@@ -534,10 +680,7 @@ def fit_estimator(
         for group in optimizer.param_groups:
             group["lr"] = learning_rate * (1.0 - 0.9 * used())
         idx = train_idx[rng.integers(len(train_idx), size=batch_size)]
-        x = torch.from_numpy(frames[stacks[idx]])
-        y = norm_targets[idx]
-        out = est(x)
-        loss = mse(out[:, :-1], y[:, :-1]) + bce(out[:, -1], y[:, -1])
+        loss = _loss(est, torch.from_numpy(frames[stacks[idx]]), norm_targets[idx])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

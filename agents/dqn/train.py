@@ -60,7 +60,9 @@ from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint,
 from agents.dqn.config import TrainConfig, resolve_threads
 from agents.dqn.estimator import (
     EstimatedStateEnv,
+    EstimatorTuner,
     StateEstimator,
+    VisitedFrames,
     estimated_states,
     fit_estimator,
 )
@@ -407,8 +409,15 @@ def train(
     pixel_shape = tuple(env.observation_space.shape)
     # state_estimator: the agent sees the estimator's reading of the frames (fitted in step 0)
     estimator = StateEstimator(cfg.stack) if cfg.state_estimator else None
+    # estimator_tune_interval: the frames the agent visits, labelled, to go on fitting it
+    visited = (
+        VisitedFrames(cfg.estimator_tune_capacity, cfg.stack, pixel_shape[-1])
+        if cfg.estimator_tune_interval > 0
+        else None
+    )
+    tuner: EstimatorTuner | None = None
     if estimator is not None:
-        env = EstimatedStateEnv(env, estimator, cfg.stack)
+        env = EstimatedStateEnv(env, estimator, cfg.stack, visited=visited)
     # training reward − paper's reward per newton of F_I (0 unless force_weight_scale ≠ 1)
     extra_force_per_n = (cfg.force_weight_scale - 1.0) * RewardWeights().force_per_n
     obs_shape = tuple(env.observation_space.shape)
@@ -633,6 +642,7 @@ def train(
                 "target": target.state_dict(),
                 **({"policy": policy_net.state_dict()} if policy_net is not online else {}),
                 "optimizer": optimizer.state_dict(),
+                **({"estimator_optimizer": tuner.optimizer.state_dict()} if tuner else {}),
                 "counters": dict(counters),
                 "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
                 "failed_scenes": failed_scenes.seeds(),
@@ -749,6 +759,23 @@ def train(
         if cfg.prior_step1 or cfg.prior_step2:  # the demonstrations as the agent would see them
             states = estimated_states(estimator, demo_data["frames"], demo_data["episode_start"])
             demo_buf = demo_buffer({**demo_data, "states": states}, "state")
+        if visited is not None:  # estimator_tune_interval: step 2 goes on fitting it
+            assert demo_data is not None
+            tuner = EstimatorTuner(
+                estimator,
+                demo_data,
+                visited,
+                cfg.estimator_tune_batch_size,
+                0.1 * cfg.estimator_learning_rate,  # where step 0's rate ended
+            )
+            if ckpt is not None and "estimator_optimizer" in ckpt:
+                try:
+                    tuner.optimizer.load_state_dict(ckpt["estimator_optimizer"])
+                except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+                    raise CellsimError(
+                        f"{ckpt_path}: its estimator's optimizer does not match: {exc}"
+                    ) from None
+                tuner.updates = int(counters.get("estimator_tune_updates", 0))
         timer.add("step0", t0)
         if ckpt is None:
             save()  # a kill in step 1 keeps the fitted estimator
@@ -836,6 +863,10 @@ def train(
             t0 = timer.add("act", t0)
             next_obs, reward, terminated, truncated, info = env.step(action)
             t0 = timer.add("env", t0)
+            if tuner is not None and (counters["env_steps"] + 1) % cfg.estimator_tune_interval == 0:
+                tuner.update(rng)
+                counters["estimator_tune_updates"] = tuner.updates
+                t0 = timer.add("estimator_tune", t0)
             exit_extra = -cfg.exit_penalty if info["out_of_sight"] else 0.0
             replay.add(action, reward + exit_extra, next_obs, terminated, truncated)
             timer.add("store", t0)
@@ -942,8 +973,8 @@ def _summary(
     def rate(n: str, t: str) -> float | None:
         return totals[n] / totals[t] if totals.get(t) else None
 
-    sections = ("step0", "act", "env", "estimate", "store", "sample", "update", "checkpoint",
-                "evaluate")  # fmt: skip
+    sections = ("step0", "act", "env", "estimate", "estimator_tune", "store", "sample",
+                "update", "checkpoint", "evaluate")  # fmt: skip
     return {
         "format": CHECKPOINT_FORMAT,
         "variant": cfg.variant,
