@@ -31,6 +31,9 @@ episode_total_indentation   (E,) f64      sum of the indentation over the steps 
 _um
 force_n                     (N,) f64      F_I of each step [N] (optional: files written before
                                           it was added lack it)
+excess_force_n              (N,) f64      F_I − F_I,min of each step that turned the cell, 0
+                                          otherwise [N]: the force beyond what the turn
+                                          needed, Eq. 3 (optional, as force_n)
 memory                      (F, 4) f32    the env's stroke memory at the same instants
                                           (``cellsim.env.MEMORY_FIELDS``; optional: files
                                           written before it was added lack it)
@@ -42,6 +45,7 @@ policy                      ()  str       name of the recording policy (``"human
 
 from __future__ import annotations
 
+import math
 import os
 import zipfile
 from collections.abc import Mapping
@@ -80,7 +84,7 @@ _STEP_ARRAYS = {
     "next_frame": np.int64,
     "episode": np.int64,
 }
-_OPTIONAL_STEP_ARRAYS = {"force_n": np.float64}
+_OPTIONAL_STEP_ARRAYS = {"force_n": np.float64, "excess_force_n": np.float64}
 _OPTIONAL_FRAME_ARRAYS = {"memory": np.float32}
 _EPISODE_ARRAYS = {
     "episode_start": np.int64,
@@ -138,6 +142,9 @@ class DemoDataset:
     force_n : ndarray or None
         F_I of each transition [N], length N (None for a file recorded before it was stored);
         lets training re-weigh the force term of Eq. 5 (``force_weight_scale``).
+    excess_force_n : ndarray or None
+        F_I − F_I,min (Eq. 3) of each transition that turned the cell, 0 otherwise [N] (None for
+        a file recorded before it was stored); for ``excess_force_weight_scale``.
     memory : ndarray or None
         The env's stroke memory ``(F, 4)`` float32 at the instants of :attr:`states`
         (:data:`cellsim.env.MEMORY_FIELDS`; None for a file recorded before it was stored), for
@@ -163,6 +170,7 @@ class DemoDataset:
     stack: int = 4
     policy: str = ""
     force_n: np.ndarray | None = None
+    excess_force_n: np.ndarray | None = None
     memory: np.ndarray | None = None
 
     # ------------------------------------------------------------------ sizes
@@ -371,6 +379,7 @@ class DemoRecorder:
             "terminated": [],
             "truncated": [],
             "force_n": [],
+            "excess_force_n": [],
             "force": 0.0,
             "indentation": 0.0,
             "success": False,
@@ -406,6 +415,7 @@ class DemoRecorder:
         cur["frames"].append(np.asarray(frame, dtype=np.uint8))
         cur["states"].append(np.asarray(state, dtype=np.float32))
         cur["force_n"].append(float(info["force_n"]))
+        cur["excess_force_n"].append(excess_force_n(info))
         cur["force"] += float(info["force_n"])
         cur["indentation"] += float(info["indentation_um"])
         cur["success"] = bool(info["is_success"])
@@ -478,8 +488,19 @@ class DemoRecorder:
             stack=self.stack,
             policy=self.policy,
             force_n=cat([np.asarray(e["force_n"], dtype=np.float64) for e in eps]),
+            excess_force_n=cat([np.asarray(e["excess_force_n"], dtype=np.float64) for e in eps]),
             memory=None if memory is None else np.ascontiguousarray(memory),
         )
+
+
+def excess_force_n(info: Mapping[str, Any]) -> float:
+    """F_I − F_I,min of a step's ``info`` [N]: the force beyond what turning the cell needed.
+
+    Eq. 4 turns the cell when F_I ≥ F_I,min (Eq. 3); below the threshold nothing turns and the
+    excess is 0, as it is without contact (F_I,min = +inf) or when the contact self-locks.
+    """
+    excess = float(info["force_n"]) - float(info.get("min_force_n", math.inf))
+    return excess if math.isfinite(excess) and excess > 0.0 else 0.0
 
 
 def _running_sum(values: list[float]) -> float:

@@ -163,6 +163,12 @@ class TrainConfig:
         "multiplies Eq. 5's force penalty in the training reward only (the agent's and the"
         " demonstrations' transitions); evaluations and the logged returns keep the paper's",
     )
+    excess_force_weight_scale: float = _f(
+        0.0,
+        "charges, in the training reward only, each step's force beyond what turning the cell"
+        " needed (F_I - F_I,min of Eq. 3, known to the simulator, not observed) this many times"
+        " Eq. 5's force weight, on top of force_weight_scale; 0 = off",
+    )
     exit_penalty: float = _f(
         0.0,
         "extra penalty for leaving the field of view, added to Eq. 5's fail term (-2) in the"
@@ -306,6 +312,7 @@ class TrainConfig:
             "time_limit_min",
             "state_delta_scale",
             "force_weight_scale",
+            "excess_force_weight_scale",
             "exit_penalty",
             "estimator_time_min",
         ):

@@ -25,12 +25,14 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    failures are. With ``ema_tau`` > 0 the policy is a Polyak average of the online network
    (:func:`polyak_update`). With ``force_weight_scale`` ≠ 1 the training env's force penalty
    (Eq. 5) is multiplied and the demonstrations' rewards re-weighed from their per-step
-   forces; with ``exit_penalty`` > 0 the agent's exits from the field of view are stored with
-   that much less reward (the demonstrations have none); the logged returns, the evaluations
-   and ``best.pt``'s choice keep the paper's reward. With ``ensemble_size`` N > 1 the N
-   best-evaluated networks are kept (``DIR/snapshots.pt``) and at the end ``best.pt`` becomes
-   a snapshot ensemble: the final network and the N − 1 best before it, acting on their mean
-   Q-values (:class:`agents.dqn.networks.QEnsemble`).
+   forces; with ``excess_force_weight_scale`` > 0 the force beyond each turn's threshold
+   (F_I − F_I,min, Eq. 3) is charged besides, to the agent's transitions and the
+   demonstrations' alike (:func:`charge_excess_force`); with ``exit_penalty`` > 0 the agent's
+   exits from the field of view are stored with that much less reward (the demonstrations have
+   none); the logged returns, the evaluations and ``best.pt``'s choice keep the paper's reward.
+   With ``ensemble_size`` N > 1 the N best-evaluated networks are kept (``DIR/snapshots.pt``)
+   and at the end ``best.pt`` becomes a snapshot ensemble: the final network and the N − 1
+   best before it, acting on their mean Q-values (:class:`agents.dqn.networks.QEnsemble`).
 
 The four variants of the paper's comparison are ``prior_step1`` × ``prior_step2``
 (:data:`agents.dqn.config.VARIANTS`). Every ``checkpoint_interval`` updates and at the end,
@@ -55,6 +57,7 @@ import numpy as np
 import torch
 
 import cellsim
+from agents.demos import excess_force_n
 from agents.dqn.buffers import FrameReplay, MixedSampler
 from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint, save_checkpoint
 from agents.dqn.config import TrainConfig, resolve_threads
@@ -232,6 +235,41 @@ def reweigh_force(
         )
     rewards = np.asarray(data["rewards"], dtype=np.float64)
     rewards = rewards + float(extra_force_per_n) * np.asarray(data["force_n"], dtype=np.float64)
+    return {**data, "rewards": rewards.astype(np.float32)}
+
+
+def charge_excess_force(
+    data: Mapping[str, np.ndarray], excess_per_n: float, source: object = "in memory"
+) -> dict[str, np.ndarray]:
+    """The demonstrations with ``excess_per_n × excess_force_n`` added to every reward.
+
+    Parameters
+    ----------
+    data : mapping of str to numpy.ndarray
+        Demonstration arrays with the per-step ``excess_force_n`` [N] (F_I − F_I,min).
+    excess_per_n : float
+        Reward per newton of force beyond the turning threshold (negative: a charge).
+    source : object, default "in memory"
+        Where the demonstrations came from, for the error message.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        The same arrays (not copied) but ``rewards``.
+
+    Raises
+    ------
+    CellsimError
+        If the demonstrations lack ``excess_force_n`` (files recorded before it was stored).
+    """
+    if "excess_force_n" not in data:
+        raise CellsimError(
+            f"demonstrations {source} lack the per-step force beyond the threshold"
+            " (excess_force_n), needed for excess_force_weight_scale > 0: record them again with"
+            " cellsim demos, or train with --set excess_force_weight_scale=0"
+        )
+    rewards = np.asarray(data["rewards"], dtype=np.float64)
+    rewards = rewards + float(excess_per_n) * np.asarray(data["excess_force_n"], np.float64)
     return {**data, "rewards": rewards.astype(np.float32)}
 
 
@@ -420,6 +458,8 @@ def train(
         env = EstimatedStateEnv(env, estimator, cfg.stack, visited=visited)
     # training reward − paper's reward per newton of F_I (0 unless force_weight_scale ≠ 1)
     extra_force_per_n = (cfg.force_weight_scale - 1.0) * RewardWeights().force_per_n
+    # training reward per newton of F_I beyond the turning threshold (excess_force_weight_scale)
+    excess_per_n = cfg.excess_force_weight_scale * RewardWeights().force_per_n
     obs_shape = tuple(env.observation_space.shape)
     n_actions = int(env.action_space.n)
     frame_shape = obs_shape[1:] if cfg.stack > 1 else obs_shape
@@ -470,6 +510,8 @@ def train(
         assert demo_data is not None
         if extra_force_per_n:
             demo_data = reweigh_force(demo_data, extra_force_per_n, source)
+        if excess_per_n:
+            demo_data = charge_excess_force(demo_data, excess_per_n, source)
         if cfg.stroke_memory:
             demo_data = with_stroke_memory(demo_data, source)
         if estimator is None:  # state_estimator: built from the estimates after step 0
@@ -867,8 +909,10 @@ def train(
                 tuner.update(rng)
                 counters["estimator_tune_updates"] = tuner.updates
                 t0 = timer.add("estimator_tune", t0)
-            exit_extra = -cfg.exit_penalty if info["out_of_sight"] else 0.0
-            replay.add(action, reward + exit_extra, next_obs, terminated, truncated)
+            extra = -cfg.exit_penalty if info["out_of_sight"] else 0.0
+            if excess_per_n:
+                extra += excess_per_n * excess_force_n(info)
+            replay.add(action, reward + extra, next_obs, terminated, truncated)
             timer.add("store", t0)
             counters["env_steps"] += 1
             ep["return"] += float(reward) - extra_force_per_n * float(info["force_n"])

@@ -119,13 +119,15 @@ def test_recorder_discards_unfinished_episodes():
     rec.add_step(3, -0.01, False, False, frame + 1, state, info)
     rec.discard_episode()
     rec.begin_episode(2, frame, state)
-    rec.add_step(4, 0.5, False, False, frame + 2, state, info)
+    rec.add_step(4, 0.5, False, False, frame + 2, state, {**info, "min_force_n": 0.4e-7})
     rec.add_step(1, 20.0, True, False, frame + 3, state, {**info, "is_success": True})
     m = rec.end_episode()
     assert m.success and m.steps == 2 and m.total_indentation_um == pytest.approx(4.0)
     ds = rec.dataset()
     assert ds.n_episodes == 1 and list(ds.actions) == [4, 1]
     assert list(ds.episode_seed) == [2] and list(ds.next_frame) == [1, 2]
+    # the force beyond the turning threshold: 0 where the info gives no threshold
+    np.testing.assert_allclose(ds.excess_force_n, [0.6e-7, 0.0])
     with pytest.raises(CellsimError, match="no finished episode"):
         DemoRecorder("x").dataset()
 

@@ -13,7 +13,7 @@ import cellsim.task
 from agents.dqn.checkpoint import load_checkpoint, load_policy
 from agents.dqn.config import preset, resolve_threads
 from agents.dqn.logging import read_csv
-from agents.dqn.train import reweigh_force, train, with_stroke_memory
+from agents.dqn.train import charge_excess_force, reweigh_force, train, with_stroke_memory
 from agents.evaluate import evaluate
 from cellsim.errors import CellsimError
 
@@ -283,6 +283,24 @@ def test_reweigh_force_adds_the_extra_weight_times_each_steps_force():
         reweigh_force({"rewards": data["rewards"]}, -1.0, "old.npz")
 
 
+def test_charge_excess_force_adds_the_weight_times_each_steps_excess(expert_demos):
+    from agents.dqn.train import load_demo_arrays
+
+    data = {"rewards": np.array([1.0, -0.5], np.float32), "excess_force_n": np.array([0.0, 2e-6])}
+    got = charge_excess_force(data, -500_000.0)
+    np.testing.assert_allclose(got["rewards"], [1.0, -0.5 - 1.0], rtol=1e-6)
+    assert data["rewards"][1] == -0.5  # not in place
+    with pytest.raises(CellsimError, match=r"old\.npz lack the per-step force beyond"):
+        charge_excess_force({"rewards": data["rewards"]}, -1.0, "old.npz")
+    # recorded demonstrations: an excess only where the cell turned, never above F_I
+    demos = load_demo_arrays(expert_demos)
+    excess, force = demos["excess_force_n"], demos["force_n"]
+    turned = np.diff(demos["states"][:, 2:4], axis=0)  # the polar body's direction moved
+    moved = np.any(np.abs(turned) > 1e-7, axis=1)[demos["next_frame"] - 1]
+    assert (excess > 0).sum() > 0.5 * moved.sum() > 0
+    assert np.all(excess[~moved] == 0.0) and np.all(excess <= force)
+
+
 def test_stroke_memory_trains_and_evaluates_with_the_memory_fields(tmp_path, expert_demos):
     from agents.evaluate import run_episode
 
@@ -379,6 +397,38 @@ def test_exit_penalty_is_in_the_replayed_rewards_only(tmp_path, monkeypatch):
     diff = rewards_b - rewards_a
     np.testing.assert_allclose(diff[term], -5.0, atol=1e-6)  # every ending here is an exit
     np.testing.assert_allclose(diff[~term], 0.0, atol=1e-6)
+
+
+def test_excess_force_is_charged_in_the_replayed_rewards_only(tmp_path, monkeypatch):
+    # the tip starts 5 µm deep in the default cell (semi-axes 64 and 62.5 µm), 40° above its
+    # major axis, where random moves press past the turning threshold; every action is random
+    # (as above), so the runs take the same actions and the charged one stores less reward
+    # where a move pressed harder than turning the cell needed
+    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (45.0, 45.5))
+    monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (37.0, 37.5))
+    kw = dict(
+        RANDOM_ACTIONS,
+        randomize=False,
+        learning_starts=5,
+        train_frequency=1,
+        checkpoint_interval=5,
+        train_episodes=3,
+        max_episode_steps=80,
+    )
+    runs = {}
+    for name, scale in (("paper", 0.0), ("charged", 50.0)):
+        out = train(tiny(excess_force_weight_scale=scale, **kw), tmp_path / name).out_dir
+        with np.load(out / "replay.npz") as z:
+            runs[name] = (read_csv(out / "episodes.csv"), z["rewards"].copy())
+    (rows_a, rewards_a), (rows_b, rewards_b) = runs["paper"], runs["charged"]
+    for a, b in zip(rows_a, rows_b, strict=True):
+        assert float(b["return"]) == pytest.approx(float(a["return"]), abs=1e-9)
+    diff = rewards_b - rewards_a
+    assert len(diff) and np.all(diff <= 1e-9) and (diff < -1e-6).any()
+    assert (diff < -1e-6).mean() < 0.9  # not every step: only those that turned the cell
+    # a negative weight is refused with a one-line error
+    with pytest.raises(ValueError, match=r"excess_force_weight_scale = -1\.0: must be ≥ 0"):
+        tiny(excess_force_weight_scale=-1.0)
 
 
 def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
