@@ -31,9 +31,9 @@ episode_total_indentation   (E,) f64      sum of the indentation over the steps 
 _um
 force_n                     (N,) f64      F_I of each step [N] (optional: files written before
                                           it was added lack it)
-excess_force_n              (N,) f64      F_I − F_I,min of each step that turned the cell, 0
-                                          otherwise [N]: the force beyond what the turn
-                                          needed, Eq. 3 (optional, as force_n)
+excess_force_n              (N,) f64      F_I − F_I,min of each step that pressed past the
+                                          turning threshold (Eq. 3), 0 otherwise [N]: the
+                                          force beyond what a turn needs (optional, as force_n)
 memory                      (F, 4) f32    the env's stroke memory at the same instants
                                           (``cellsim.env.MEMORY_FIELDS``; optional: files
                                           written before it was added lack it)
@@ -143,8 +143,9 @@ class DemoDataset:
         F_I of each transition [N], length N (None for a file recorded before it was stored);
         lets training re-weigh the force term of Eq. 5 (``force_weight_scale``).
     excess_force_n : ndarray or None
-        F_I − F_I,min (Eq. 3) of each transition that turned the cell, 0 otherwise [N] (None for
-        a file recorded before it was stored); for ``excess_force_weight_scale``.
+        F_I − F_I,min (Eq. 3) of each transition that pressed past the turning threshold, 0
+        otherwise [N] (None for a file recorded before it was stored); for
+        ``excess_force_weight_scale``.
     memory : ndarray or None
         The env's stroke memory ``(F, 4)`` float32 at the instants of :attr:`states`
         (:data:`cellsim.env.MEMORY_FIELDS`; None for a file recorded before it was stored), for
