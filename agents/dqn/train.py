@@ -203,6 +203,15 @@ def load_demo_arrays(path: str | Path) -> dict[str, np.ndarray]:
     return load_demos(path).arrays()
 
 
+def _add_per_step(
+    data: Mapping[str, np.ndarray], key: str, per_unit: float
+) -> dict[str, np.ndarray]:
+    """The arrays with ``per_unit × data[key]`` added to every reward (float64 sum, float32 out)."""
+    rewards = np.asarray(data["rewards"], dtype=np.float64)
+    rewards = rewards + float(per_unit) * np.asarray(data[key], dtype=np.float64)
+    return {**data, "rewards": rewards.astype(np.float32)}
+
+
 def reweigh_force(
     data: Mapping[str, np.ndarray], extra_force_per_n: float, source: object = "in memory"
 ) -> dict[str, np.ndarray]:
@@ -233,9 +242,7 @@ def reweigh_force(
             "force_weight_scale ≠ 1: record them again with cellsim demos, or train with"
             " --set force_weight_scale=1"
         )
-    rewards = np.asarray(data["rewards"], dtype=np.float64)
-    rewards = rewards + float(extra_force_per_n) * np.asarray(data["force_n"], dtype=np.float64)
-    return {**data, "rewards": rewards.astype(np.float32)}
+    return _add_per_step(data, "force_n", extra_force_per_n)
 
 
 def charge_excess_force(
@@ -268,9 +275,7 @@ def charge_excess_force(
             " (excess_force_n), needed for excess_force_weight_scale > 0: record them again with"
             " cellsim demos, or train with --set excess_force_weight_scale=0"
         )
-    rewards = np.asarray(data["rewards"], dtype=np.float64)
-    rewards = rewards + float(excess_per_n) * np.asarray(data["excess_force_n"], np.float64)
-    return {**data, "rewards": rewards.astype(np.float32)}
+    return _add_per_step(data, "excess_force_n", excess_per_n)
 
 
 def with_stroke_memory(
