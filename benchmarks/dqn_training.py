@@ -101,6 +101,7 @@ def updates_per_s(
         next_obs=obs.flip(0),
         discounts=torch.full((b,), 0.97),
         is_demo=torch.arange(b) >= b * 6 // 10,
+        cost_returns=torch.zeros(b),
     )
     for i in range(n + 3):
         if i == 3:

@@ -6,8 +6,9 @@ frames. Storing ``(s, a, r, s')`` with both stacks would keep every frame 8 time
 (``uint8`` for pixels) in a preallocated ring and rebuilds the stacks when it samples:
 
 * slot ``j`` holds one frame. A *first* slot holds an episode's reset frame; any other slot holds
-  the frame reached by the transition ``j-1 → j`` together with that transition's action, reward
-  and its two end flags, kept apart: ``terminated`` (success or out of sight: no bootstrap) and
+  the frame reached by the transition ``j-1 → j`` together with that transition's action, reward,
+  an optional cost (a second reward channel, weighted at sampling time) and its two end flags,
+  kept apart: ``terminated`` (success or out of sight: no bootstrap) and
   ``truncated`` (the 500-step limit: the target bootstraps from the final observation);
 * the stack of slot ``j`` is ``frames[j-3 .. j]``, padded with the episode's reset frame at an
   episode border, exactly as ``gymnasium.wrappers.FrameStackObservation`` pads after ``reset``;
@@ -57,6 +58,10 @@ class Batch(NamedTuple):
         ``(B,)`` float32 γ^k, or 0 where the episode terminated within the k steps.
     is_demo : numpy.ndarray
         ``(B,)`` bool, the sample comes from the demonstrations.
+    cost_returns : numpy.ndarray
+        ``(B,)`` float32 n-step discounted sums of the stored per-step costs, over the same k
+        steps as ``returns`` (all 0 unless costs were stored). The trainer subtracts a multiple of
+        it from ``returns`` when the multiple changes during a run (a Lagrange multiplier).
     """
 
     obs: np.ndarray
@@ -66,6 +71,7 @@ class Batch(NamedTuple):
     next_obs: np.ndarray
     discounts: np.ndarray
     is_demo: np.ndarray
+    cost_returns: np.ndarray
 
 
 class TensorBatch(NamedTuple):
@@ -78,6 +84,7 @@ class TensorBatch(NamedTuple):
     next_obs: torch.Tensor
     discounts: torch.Tensor
     is_demo: torch.Tensor
+    cost_returns: torch.Tensor
 
 
 def collate(*batches: Batch) -> TensorBatch:
@@ -111,7 +118,7 @@ class FrameReplay:
 
     Notes
     -----
-    Memory: ``capacity × (frame bytes + 15)`` bytes, see :meth:`estimate_nbytes`; 50,000 pixel
+    Memory: ``capacity × (frame bytes + 19)`` bytes, see :meth:`estimate_nbytes`; 50,000 pixel
     slots take 321 MB. Arrays are allocated up front (pages are touched as they are written).
     """
 
@@ -135,6 +142,7 @@ class FrameReplay:
         self.frames = np.zeros((self.capacity, *self.frame_shape), dtype=dtype)
         self.actions = np.zeros(self.capacity, dtype=np.int64)
         self.rewards = np.zeros(self.capacity, dtype=np.float32)
+        self.costs = np.zeros(self.capacity, dtype=np.float32)
         self.terminated = np.zeros(self.capacity, dtype=bool)
         self.truncated = np.zeros(self.capacity, dtype=bool)
         self.first = np.ones(self.capacity, dtype=bool)
@@ -159,7 +167,7 @@ class FrameReplay:
     ) -> int:
         """Bytes a buffer of this size takes once full (frames + per-slot fields)."""
         frame = math.prod(frame_shape) * np.dtype(dtype).itemsize
-        per_slot = 8 + 4 + 1 + 1 + 1  # action, reward, terminated, truncated, first
+        per_slot = 8 + 4 + 4 + 1 + 1 + 1  # action, reward, cost, terminated, truncated, first
         return int(capacity) * (frame + per_slot)
 
     @property
@@ -171,6 +179,7 @@ class FrameReplay:
                 self.frames,
                 self.actions,
                 self.rewards,
+                self.costs,
                 self.terminated,
                 self.truncated,
                 self.first,
@@ -197,7 +206,7 @@ class FrameReplay:
         self.first[j] = True
         self.terminated[j] = self.truncated[j] = False
         self.actions[j] = 0
-        self.rewards[j] = 0.0
+        self.rewards[j] = self.costs[j] = 0.0
         self._open = True
 
     def add(
@@ -207,11 +216,13 @@ class FrameReplay:
         next_obs: np.ndarray,
         terminated: bool,
         truncated: bool,
+        cost: float = 0.0,
     ) -> None:
         """Store one transition of the current episode: the action, reward and s_{t+1}.
 
         ``next_obs`` is the observation the env returned with this step, also at the last step
         of an episode (its final observation, which a truncated transition bootstraps from).
+        ``cost`` is the step's value on the second channel (summed into ``cost_returns``).
         """
         if not self._open:
             raise RuntimeError("start_episode() must be called before add() after an episode end")
@@ -219,6 +230,7 @@ class FrameReplay:
         self.first[j] = False
         self.actions[j] = int(action)
         self.rewards[j] = float(reward)
+        self.costs[j] = float(cost)
         self.terminated[j] = bool(terminated)
         self.truncated[j] = bool(truncated)
         self._open = not (terminated or truncated)
@@ -231,6 +243,7 @@ class FrameReplay:
         stack: int,
         gamma: float = 0.99,
         n_step: int = 1,
+        cost_key: str | None = None,
     ) -> FrameReplay:
         """A read-only buffer over a demonstrations dataset (no copy of its frames).
 
@@ -248,6 +261,9 @@ class FrameReplay:
             Discount of the n-step returns.
         n_step : int, default 1
             Rewards summed per sample.
+        cost_key : str, optional
+            The per-transition array to store as the costs (e.g. ``"excess_force_n"``); none:
+            all costs are 0.
 
         Returns
         -------
@@ -263,6 +279,8 @@ class FrameReplay:
         if key is None:
             raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
         needed = (key, "actions", "rewards", "terminated", "truncated", "next_frame")
+        if cost_key is not None:
+            needed = (*needed, cost_key)
         missing = [k for k in (*needed, "episode_start") if k not in data]
         if missing:
             raise ValueError(f"demonstrations lack the arrays {', '.join(missing)}")
@@ -293,15 +311,18 @@ class FrameReplay:
         buf.first = first
         buf.actions = np.zeros(n_frames, dtype=np.int64)
         buf.rewards = np.zeros(n_frames, dtype=np.float32)
+        buf.costs = np.zeros(n_frames, dtype=np.float32)
         buf.terminated = np.zeros(n_frames, dtype=bool)
         buf.truncated = np.zeros(n_frames, dtype=bool)
-        for name in ("actions", "rewards", "terminated", "truncated"):
+        names = {"actions": "actions", "rewards": "rewards", "terminated": "terminated"}
+        names |= {"truncated": "truncated", **({"costs": cost_key} if cost_key else {})}
+        for field, name in names.items():
             values = np.asarray(data[name])
             if len(values) != len(next_frame):
                 raise ValueError(
                     f"demonstrations: {name} has {len(values)} entries, expected {len(next_frame)}"
                 )
-            getattr(buf, name)[next_frame] = values
+            getattr(buf, field)[next_frame] = values
         buf.pos = 0
         buf.wrapped = False
         buf._open = False
@@ -375,6 +396,7 @@ class FrameReplay:
         slots = np.asarray(slots, dtype=np.int64)
         newest = (self.pos - 1) % self.capacity if self.size == self.capacity else self.size - 1
         returns = np.zeros(len(slots), dtype=np.float64)
+        costs = np.zeros(len(slots), dtype=np.float64)
         k = np.zeros(len(slots), dtype=np.int64)
         last = slots.copy()
         term = np.zeros(len(slots), dtype=bool)
@@ -382,6 +404,7 @@ class FrameReplay:
         for m in range(self.n_step):
             slot = (slots + m) % self.capacity
             returns += np.where(alive, self.gamma**m * self.rewards[slot], 0.0)
+            costs += np.where(alive, self.gamma**m * self.costs[slot], 0.0)
             last = np.where(alive, slot, last)
             k = np.where(alive, m + 1, k)
             term = np.where(alive, self.terminated[slot], term)
@@ -395,6 +418,7 @@ class FrameReplay:
             next_obs=self.observations(last),
             discounts=discounts.astype(np.float32),
             is_demo=np.full(len(slots), bool(is_demo)),
+            cost_returns=costs.astype(np.float32),
         )
 
     # ------------------------------------------------------------------ resume
@@ -404,6 +428,7 @@ class FrameReplay:
             "frames": self.frames[: self.size],
             "actions": self.actions[: self.size],
             "rewards": self.rewards[: self.size],
+            "costs": self.costs[: self.size],
             "terminated": self.terminated[: self.size],
             "truncated": self.truncated[: self.size],
             "first": self.first[: self.size],
@@ -420,6 +445,8 @@ class FrameReplay:
             raise ValueError("saved replay memory does not fit this buffer's capacity or frames")
         for name in ("frames", "actions", "rewards", "terminated", "truncated", "first"):
             getattr(self, name)[:size] = np.asarray(state[name])
+        # replay files written before costs were stored: no cost
+        self.costs[:size] = np.asarray(state["costs"]) if "costs" in state else 0.0
         self.size = size
         self.pos = int(state["pos"])  # type: ignore[call-overload]
         self.wrapped = bool(state["wrapped"])

@@ -48,7 +48,7 @@ def record(stack: int, capacity: int, steps: int, n_step: int = 1, gamma: float 
     for _ in range(steps):
         a = int(rng.integers(5))
         nxt, r, term, trunc, _ = env.step(a)
-        buf.add(a, r, nxt, term, trunc)
+        buf.add(a, r, nxt, term, trunc, cost=abs(r))  # the costs: |r|, to check their sums
         reference[int(np.asarray(nxt).reshape(-1)[-1])] = (obs, a, r, nxt, term, trunc)
         if term or trunc:
             obs, _ = env.reset()
@@ -109,15 +109,18 @@ def test_n_step_returns_stop_at_episode_end_and_keep_timeouts_apart():
             continue
         b = buf.batch_at(np.array([j]))
         i = by_obs[int(b.obs[0][-1])]
-        ret, k, term = 0.0, 0, False
+        ret, cost, k, term = 0.0, 0.0, 0, False
         while k < n:
             _, _, r, nxt, te, tr = seq[i + k]
             ret += gamma**k * r
+            cost += gamma**k * abs(r)
             k += 1
             if te or tr or int(nxt[-1]) == newest:
                 term = te
                 break
         assert b.returns[0] == pytest.approx(ret, rel=1e-5)
+        # the costs are summed over the same steps, apart from the rewards
+        assert b.cost_returns[0] == pytest.approx(cost, rel=1e-5)
         assert b.discounts[0] == pytest.approx(0.0 if term else gamma**k)
         np.testing.assert_array_equal(b.next_obs[0], seq[i + k - 1][3])
 
@@ -145,6 +148,7 @@ def _demo_arrays(lengths, frame_shape=(3, 3)):
         "truncated": np.array(trunc),
         "next_frame": np.array(next_frame, np.int64),
         "episode_start": np.array(starts, np.int64),
+        "excess_force_n": 1e-6 * np.array(rewards, np.float64),
     }
 
 
@@ -161,6 +165,27 @@ def test_demo_buffer_follows_the_documented_stacking_rule():
         np.testing.assert_array_equal(b.obs[0], expected)
         assert b.actions[0] == data["actions"][idx]
         assert b.discounts[0] == pytest.approx(0.0 if data["terminated"][idx] else 0.99)
+
+
+def test_demo_buffer_costs_come_from_the_named_array_only():
+    data = _demo_arrays([4, 3])
+    plain = FrameReplay.from_demos(data, "state", stack=1, n_step=2, gamma=0.5)
+    charged = FrameReplay.from_demos(
+        data, "state", stack=1, n_step=2, gamma=0.5, cost_key="excess_force_n"
+    )
+    slots = data["next_frame"]
+    a, b = plain.batch_at(slots), charged.batch_at(slots)
+    np.testing.assert_array_equal(a.cost_returns, 0.0)
+    np.testing.assert_array_equal(a.returns, b.returns)
+    # each transition's cost, plus half the next one's inside the episode: rewards are t, so
+    # the costs are 1e-6 t; the last transition of an episode has no next one
+    t = data["rewards"].astype(np.float64)
+    last = np.r_[np.diff(data["next_frame"]) != 1, True]
+    expected = 1e-6 * np.where(last, t, t + 0.5 * (t + 1))
+    np.testing.assert_allclose(b.cost_returns, expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="lack the arrays excess_force_n"):
+        no_cost = {k: v for k, v in data.items() if k != "excess_force_n"}
+        FrameReplay.from_demos(no_cost, "state", 1, cost_key="excess_force_n")
 
 
 def test_demo_buffer_rejects_inconsistent_data():
@@ -208,6 +233,13 @@ def test_state_dict_round_trip_gives_the_same_samples():
     b = copy.sample(32, np.random.default_rng(5))
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
+    assert a.cost_returns.any()
+    # a replay file written before costs were stored loads with no cost
+    old = {k: v for k, v in buf.state_dict().items() if k != "costs"}
+    copy.load_state_dict(old)
+    c = copy.sample(32, np.random.default_rng(5))
+    np.testing.assert_array_equal(c.returns, a.returns)
+    np.testing.assert_array_equal(c.cost_returns, 0.0)
 
 
 def test_add_without_an_open_episode_is_refused():

@@ -57,6 +57,7 @@ def _batch(**kw):
         "next_obs": torch.tensor([[2], [3]]),
         "discounts": torch.tensor([0.5, 0.0]),
         "is_demo": torch.tensor([True, False]),
+        "cost_returns": torch.zeros(2),
     }
     base.update(kw)
     return TensorBatch(**base)
