@@ -169,6 +169,20 @@ class TrainConfig:
         " needed (F_I - F_I,min of Eq. 3, known to the simulator, not observed) this many times"
         " Eq. 5's force weight, on top of force_weight_scale; 0 = off",
     )
+    force_budget_fraction: float = _f(
+        0.0,
+        "a force budget: > 0 adds to excess_force_weight_scale a multiplier that each greedy"
+        " evaluation raises while its mean total force (successful episodes) is above this"
+        " fraction of demo_policy's on the same scenes and lowers, down to 0, while it is below"
+        " (a Lagrange multiplier); the evaluations then rank networks by success, then by how"
+        " far over the budget, then by return; needs eval_interval_episodes > 0; 0 = off",
+    )
+    force_multiplier_lr: float = _f(
+        10.0,
+        "force_budget_fraction: the multiplier's change per evaluation per unit of relative"
+        " overshoot (force / budget - 1)",
+    )
+    force_multiplier_max: float = _f(200.0, "force_budget_fraction: the multiplier's ceiling")
     exit_penalty: float = _f(
         0.0,
         "extra penalty for leaving the field of view, added to Eq. 5's fail term (-2) in the"
@@ -313,6 +327,9 @@ class TrainConfig:
             "state_delta_scale",
             "force_weight_scale",
             "excess_force_weight_scale",
+            "force_budget_fraction",
+            "force_multiplier_lr",
+            "force_multiplier_max",
             "exit_penalty",
             "estimator_time_min",
         ):

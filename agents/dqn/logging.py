@@ -67,8 +67,18 @@ LOSS_FIELDS: tuple[str, ...] = (
 )
 """Columns of ``losses.csv``."""
 
-EVAL_FIELDS: tuple[str, ...] = ("episode", "update", "success", "return", "best", "wall_s")
-"""Columns of ``evaluations.csv``."""
+EVAL_FIELDS: tuple[str, ...] = (
+    "episode",
+    "update",
+    "success",
+    "return",
+    "best",
+    "wall_s",
+    "total_force_n",
+    "force_multiplier",
+)
+"""Columns of ``evaluations.csv`` (``total_force_n``: the mean over the evaluation's successful
+episodes; ``force_multiplier``: the force budget's multiplier after it, 0 without a budget)."""
 
 _TB_EPISODE = {
     "return": "charts/episodic_return",

@@ -27,9 +27,15 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    (Eq. 5) is multiplied and the demonstrations' rewards re-weighed from their per-step
    forces; with ``excess_force_weight_scale`` > 0 the force beyond each turn's threshold
    (F_I − F_I,min, Eq. 3) is charged besides, to the agent's transitions and the
-   demonstrations' alike (:func:`charge_excess_force`); with ``exit_penalty`` > 0 the agent's
+   demonstrations' alike (:func:`charge_excess_force`); with ``force_budget_fraction`` > 0 a
+   Lagrange multiplier adds to that charge, raised or lowered after each greedy evaluation by how
+   far its mean total force is from the budget, a fraction of the demonstrator's force on the same
+   scenes (:func:`demonstrator_force_n`, :func:`next_multiplier`);
+   the excess is then stored as each transition's cost and charged at sampling time, so the
+   whole replay always pays the current multiplier; with ``exit_penalty`` > 0 the agent's
    exits from the field of view are stored with that much less reward (the demonstrations have
-   none); the logged returns, the evaluations and ``best.pt``'s choice keep the paper's reward.
+   none); the logged returns, the evaluations and ``best.pt``'s choice keep the paper's reward
+   (with a force budget the choice looks at the force after the success).
    With ``ensemble_size`` N > 1 the N best-evaluated networks are kept (``DIR/snapshots.pt``)
    and at the end ``best.pt`` becomes a snapshot ensemble: the final network and the N − 1
    best before it, acting on their mean Q-values (:class:`agents.dqn.networks.QEnsemble`).
@@ -278,6 +284,60 @@ def charge_excess_force(
     return _add_per_step(data, "excess_force_n", excess_per_n)
 
 
+def demonstrator_force_n(cfg: TrainConfig) -> float:
+    """The demonstrator's mean total force on the greedy evaluations' own scenes [N].
+
+    ``cfg.demo_policy`` (the scripted operator that records the demonstrations) plays the
+    ``eval_episodes`` held-out scenes of the run's evaluations; the mean is over its successful
+    episodes, as ``cellsim evaluate`` reports ``mean_total_force_n``. The force budget is a
+    fraction of it, so every evaluation compares the agent with its demonstrator on the same
+    cells (the mean over 50 scenes differs from the demonstrations' own by a few percent).
+    Played once per run before the clock starts, like the random level of the figures.
+
+    Raises
+    ------
+    CellsimError
+        If the demonstrator solves none of the scenes.
+    """
+    from agents.evaluate import evaluate
+
+    env_kwargs = {"randomize": cfg.randomize, "max_episode_steps": cfg.max_episode_steps}
+    report = evaluate(cfg.demo_policy, cfg.eval_episodes, EVAL_SEED_ROOT + cfg.seed, 1, env_kwargs)
+    force = report.summary()["mean_total_force_n"]
+    if force is None:
+        raise CellsimError(
+            f"demo_policy {cfg.demo_policy!r} solves none of the {cfg.eval_episodes} evaluation"
+            " scenes: no force budget can be set from it"
+        )
+    return float(force)
+
+
+def next_multiplier(
+    multiplier: float, force_n: float, budget_n: float, lr: float, ceiling: float
+) -> float:
+    """One step of the force budget's Lagrange multiplier (projected gradient ascent).
+
+    ``multiplier + lr × clip(force_n / budget_n − 1, −1, 1)``, clipped to ``[0, ceiling]``: it
+    grows while the evaluated force is over the budget and shrinks while under, by at most
+    ``lr`` per step (the first evaluations, of a network that has barely interacted, can press
+    twice as hard as the budget). A NaN force (no successful evaluation episode) leaves it
+    unchanged.
+    """
+    if not math.isfinite(force_n):
+        return float(multiplier)
+    overshoot = float(np.clip(force_n / budget_n - 1.0, -1.0, 1.0))
+    return float(np.clip(multiplier + lr * overshoot, 0.0, ceiling))
+
+
+def evaluation_rank(entry: Mapping[str, Any]) -> tuple[float, float, float]:
+    """How greedy evaluations are ordered for ``best.pt`` and the ensemble (higher is better).
+
+    Success first, then (with a force budget) the least relative overshoot of the budget
+    (``entry["over"]``, 0 without one), then the mean return of Eq. 5.
+    """
+    return (entry["success"], -entry.get("over", 0.0), entry["return"])
+
+
 def with_stroke_memory(
     data: Mapping[str, np.ndarray], source: object = "in memory"
 ) -> dict[str, np.ndarray]:
@@ -440,6 +500,11 @@ def train(
         raise CellsimError(f"cannot create the run directory {out}: {exc.strerror}") from None
     if cfg.uses_demos and demos is None:
         raise CellsimError(f"variant {cfg.variant!r} needs demonstrations: pass --demos PATH")
+    if cfg.force_budget_fraction > 0 and not cfg.eval_interval_episodes:
+        raise CellsimError(
+            "force_budget_fraction > 0 needs greedy evaluations (their force steps the"
+            " multiplier): set eval_interval_episodes > 0"
+        )
 
     # ---- seeding: one numpy Generator for every draw of the loop, torch for the init
     threads = resolve_threads(cfg.torch_threads)
@@ -499,9 +564,20 @@ def train(
         demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
     source = demos if isinstance(demos, str | Path) else "in memory"
 
+    # force_budget_fraction: the excess force is stored as every transition's cost
+    cost_key = "excess_force_n" if cfg.force_budget_fraction > 0 else None
+    if cost_key and cfg.uses_demos and cost_key not in demo_data:  # type: ignore[operator]
+        raise CellsimError(
+            f"demonstrations {source} lack the per-step force beyond the threshold"
+            " (excess_force_n), needed for force_budget_fraction > 0: record them again with"
+            " cellsim demos, or train with --set force_budget_fraction=0"
+        )
+
     def demo_buffer(data: Mapping[str, np.ndarray], obs_mode: str) -> FrameReplay:
         try:
-            buf = FrameReplay.from_demos(data, obs_mode, cfg.stack, cfg.gamma, cfg.n_step)
+            buf = FrameReplay.from_demos(
+                data, obs_mode, cfg.stack, cfg.gamma, cfg.n_step, cost_key=cost_key
+            )
         except ValueError as exc:
             raise CellsimError(f"demonstrations {demos}: {exc}") from None
         if buf.frame_shape != frame_shape:
@@ -532,6 +608,8 @@ def train(
                 "best_return": -math.inf, "best_episode": -1}  # fmt: skip
     if not cfg.prior_step1:
         counters["phase"] = "interact"
+    if cfg.force_budget_fraction > 0:
+        counters["force_multiplier"] = 0.0
     if ckpt is not None:
         try:
             online.load_state_dict(ckpt["network"])
@@ -555,8 +633,9 @@ def train(
                 ) from None
         if best_path.is_file():  # best.pt may be newer than the last checkpoint: never lose it
             kept = load_checkpoint(best_path)["counters"]
-            for key in ("best_success", "best_return", "best_episode"):
-                counters[key] = kept.get(key, counters[key])
+            for key in ("best_success", "best_return", "best_episode", "best_over"):
+                if key in kept or key in counters:
+                    counters[key] = kept.get(key, counters.get(key))
         if counters["phase"] == "interact" and cfg.save_replay and replay_path.is_file():
             with np.load(replay_path, allow_pickle=False) as npz:
                 if int(npz["env_steps"]) == counters["env_steps"]:
@@ -566,6 +645,16 @@ def train(
                     say("resume: replay memory is from another step; starting it empty")
         say(f"resume: {counters['phase']} at update {counters['updates']}, "
             f"episode {counters['episodes']}")  # fmt: skip
+
+    # ---- force_budget_fraction: the demonstrator on the evaluations' scenes (once per run)
+    if cfg.force_budget_fraction > 0 and "force_budget_n" not in counters:
+        reference = demonstrator_force_n(cfg)
+        counters["force_budget_n"] = cfg.force_budget_fraction * reference
+        say(
+            f"force budget: {1e6 * counters['force_budget_n']:.2f} µN per episode"
+            f" ({cfg.force_budget_fraction:g} × {cfg.demo_policy}'s {1e6 * reference:.2f} µN"
+            f" on the {cfg.eval_episodes} scenes of the greedy evaluations)"
+        )
 
     # ---- levels of Fig. 5/6 (once per run)
     levels_path = out / "levels.json"
@@ -620,21 +709,18 @@ def train(
     eval_env = None
     eval_seeds = episode_seeds(EVAL_SEED_ROOT + cfg.seed, cfg.eval_episodes)
 
-    def keep_snapshot(success: float, mean_return: float) -> None:
+    def keep_snapshot(entry: dict[str, Any]) -> None:
         """Keep the evaluated network if it is among the ``ensemble_size`` best so far."""
-        scores = [(e["success"], e["return"]) for e in snapshots]
-        if len(snapshots) >= cfg.ensemble_size and (success, mean_return) <= min(scores):
+        worst = min(map(evaluation_rank, snapshots), default=None)
+        if len(snapshots) >= cfg.ensemble_size and evaluation_rank(entry) <= worst:
             return  # ties go to the older network; nothing to copy
         entry = {
-            "success": success,
-            "return": mean_return,
+            **entry,
             "episode": counters["episodes"],
             "update": counters["updates"],
             "network": {k: v.detach().clone() for k, v in policy_net.state_dict().items()},
         }
-        ranked = sorted(
-            [*snapshots, entry], key=lambda e: (e["success"], e["return"]), reverse=True
-        )
+        ranked = sorted([*snapshots, entry], key=evaluation_rank, reverse=True)
         snapshots[:] = ranked[: cfg.ensemble_size]
         with atomic_path(snapshots_path) as tmp:
             torch.save({"format": CHECKPOINT_FORMAT, "snapshots": snapshots}, tmp)
@@ -652,16 +738,34 @@ def train(
         online.train()
         success = sum(e.success for e in played) / len(played)
         mean_return = math.fsum(e.ret for e in played) / len(played)
+        solved = [e.total_force_n for e in played if e.success]
+        force = math.fsum(solved) / len(solved) if solved else math.nan  # as cellsim evaluate
+        entry = {"success": success, "return": mean_return}
+        if cfg.force_budget_fraction > 0:
+            budget_n = counters["force_budget_n"]
+            # a failed evaluation counts as far over the budget
+            entry["over"] = max(0.0, force / budget_n - 1.0) if solved else math.inf
         counters["evals"] += 1
         if cfg.ensemble_size > 1:
-            keep_snapshot(success, mean_return)
-        best = (counters["best_success"], counters["best_return"])
-        improved = (success, mean_return) > best
+            keep_snapshot(entry)
+        best = {"success": counters["best_success"], "return": counters["best_return"]}
+        best["over"] = counters.get("best_over", 0.0)
+        improved = evaluation_rank(entry) > evaluation_rank(best)
         if improved:
             counters.update(
                 best_success=success, best_return=mean_return, best_episode=counters["episodes"]
             )
+            if "over" in entry:
+                counters["best_over"] = entry["over"]
             save_checkpoint(best_path, network_checkpoint())
+        if cfg.force_budget_fraction > 0:  # the multiplier for what follows
+            counters["force_multiplier"] = next_multiplier(
+                counters["force_multiplier"],
+                force,
+                budget_n,
+                cfg.force_multiplier_lr,
+                cfg.force_multiplier_max,
+            )
         logger.evaluation({
             "episode": counters["episodes"],
             "update": counters["updates"],
@@ -669,6 +773,8 @@ def train(
             "return": mean_return,
             "best": improved,
             "wall_s": wall(),
+            "total_force_n": force,
+            "force_multiplier": counters.get("force_multiplier", 0.0),
         })  # fmt: skip
         timer.add("evaluate", t0)
 
@@ -703,6 +809,10 @@ def train(
         nonlocal next_ckpt
         t0 = time.perf_counter()
         batch = sampler.sample(rng)
+        multiplier = counters.get("force_multiplier", 0.0)
+        if multiplier:  # force_budget_fraction: the current charge on the stored excess force
+            per_n = multiplier * RewardWeights().force_per_n  # negative: a charge
+            batch = batch._replace(returns=batch.returns + per_n * batch.cost_returns)
         t0 = timer.add("sample", t0)
         terms = dqn_loss(
             online,
@@ -917,7 +1027,8 @@ def train(
             extra = -cfg.exit_penalty if info["out_of_sight"] else 0.0
             if excess_per_n:
                 extra += excess_per_n * excess_force_n(info)
-            replay.add(action, reward + extra, next_obs, terminated, truncated)
+            cost = excess_force_n(info) if cost_key else 0.0
+            replay.add(action, reward + extra, next_obs, terminated, truncated, cost)
             timer.add("store", t0)
             counters["env_steps"] += 1
             ep["return"] += float(reward) - extra_force_per_n * float(info["force_n"])

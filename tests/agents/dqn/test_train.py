@@ -13,7 +13,14 @@ import cellsim.task
 from agents.dqn.checkpoint import load_checkpoint, load_policy
 from agents.dqn.config import preset, resolve_threads
 from agents.dqn.logging import read_csv
-from agents.dqn.train import charge_excess_force, reweigh_force, train, with_stroke_memory
+from agents.dqn.train import (
+    charge_excess_force,
+    evaluation_rank,
+    next_multiplier,
+    reweigh_force,
+    train,
+    with_stroke_memory,
+)
 from agents.evaluate import evaluate
 from cellsim.errors import CellsimError
 
@@ -431,6 +438,128 @@ def test_excess_force_is_charged_in_the_replayed_rewards_only(tmp_path, monkeypa
     # a negative weight is refused with a one-line error
     with pytest.raises(ValueError, match=r"excess_force_weight_scale = -1\.0: must be ≥ 0"):
         tiny(excess_force_weight_scale=-1.0)
+
+
+def test_force_budget_multiplier_steps():
+    # over the budget it grows by lr x the relative overshoot, capped at 1 per step
+    assert next_multiplier(2.0, 12.0, 10.0, 10.0, 200.0) == pytest.approx(4.0)
+    assert next_multiplier(2.0, 50.0, 10.0, 10.0, 200.0) == pytest.approx(12.0)
+    # under it, it shrinks, never below 0; never above the ceiling; a NaN force keeps it
+    assert next_multiplier(2.0, 9.0, 10.0, 10.0, 200.0) == pytest.approx(1.0)
+    assert next_multiplier(2.0, 5.0, 10.0, 10.0, 200.0) == 0.0
+    assert next_multiplier(195.0, 20.0, 10.0, 10.0, 200.0) == 200.0
+    assert next_multiplier(7.0, float("nan"), 10.0, 10.0, 200.0) == 7.0
+    # evaluations rank by success, then by the least overshoot, then by return
+    a = {"success": 0.98, "over": 0.1, "return": 50.0}
+    assert evaluation_rank(a) > evaluation_rank({**a, "over": 0.2, "return": 60.0})
+    assert evaluation_rank(a) < evaluation_rank({**a, "success": 1.0, "over": 0.5})
+    assert evaluation_rank(a) < evaluation_rank({**a, "return": 51.0})
+    assert evaluation_rank({"success": 1.0, "return": 5.0}) == (1.0, 0.0, 5.0)  # no budget
+    with pytest.raises(ValueError, match=r"force_budget_fraction = -0\.5: must be ≥ 0"):
+        tiny(force_budget_fraction=-0.5)
+
+
+def test_force_budget_charges_the_current_multiplier_on_the_stored_excess(
+    tmp_path, expert_demos, monkeypatch
+):
+    import agents.dqn.train as train_module
+    from agents.demos import DEMOS_FORMAT
+    from agents.dqn.buffers import MixedSampler
+    from agents.dqn.train import EVAL_SEED_ROOT, load_demo_arrays
+    from cellsim.task import RewardWeights
+
+    with pytest.raises(CellsimError, match="needs greedy evaluations"):
+        cfg = tiny(force_budget_fraction=1.0, eval_interval_episodes=0)
+        train(cfg, tmp_path / "a", demos=expert_demos)
+    old = {k: v for k, v in load_demo_arrays(expert_demos).items() if k != "excess_force_n"}
+    np.savez(tmp_path / "old.npz", format=np.array(DEMOS_FORMAT), stack=1, policy="x", **old)
+    with pytest.raises(CellsimError, match=r"old\.npz lack the per-step force beyond"):
+        train(tiny(force_budget_fraction=1.0), tmp_path / "b", demos=tmp_path / "old.npz")
+    raw, seen = [], []  # the sampled batches, and the batches the loss saw
+    sample, loss = MixedSampler.sample, train_module.dqn_loss
+
+    def spy_sample(self, rng):
+        raw.append(sample(self, rng))
+        return raw[-1]
+
+    def spy_loss(online, target, batch, *args):
+        seen.append(batch)
+        return loss(online, target, batch, *args)
+
+    monkeypatch.setattr(MixedSampler, "sample", spy_sample)
+    monkeypatch.setattr(train_module, "dqn_loss", spy_loss)
+    # the greedy evaluations play scripted operators in turn, one per evaluation (a tiny
+    # network solves no cell, and with no success there is no force to step the multiplier)
+    from itertools import count
+
+    from agents.evaluate import run_episode
+    from agents.policies import make_policy
+
+    players = [make_policy(name) for name in ("probing-expert", "expert", "noisy-expert")]
+    calls = count()
+
+    def play(_policy, env, seed):
+        return run_episode(players[next(calls) // 2 % 3], env, seed)  # eval_episodes = 2
+
+    monkeypatch.setattr(train_module, "run_episode", play)
+    # a budget a tenth of the demonstrator's force: the multiplier can only grow
+    cfg = tiny(
+        force_budget_fraction=0.1,
+        force_multiplier_lr=3.0,
+        eval_interval_episodes=1,
+        eval_episodes=2,
+        train_env_steps=2000,
+        ensemble_size=3,
+    )
+    train(cfg, tmp_path / "run", demos=expert_demos)
+    rows = read_csv(tmp_path / "run" / "evaluations.csv")
+    counters = load_checkpoint(tmp_path / "run" / "model.pt")["counters"]
+    # the budget: a tenth of the demonstrator's force on the evaluations' own scenes
+    env_kwargs = {"randomize": cfg.randomize, "max_episode_steps": 500}
+    reference = evaluate(cfg.demo_policy, 2, EVAL_SEED_ROOT + cfg.seed, 1, env_kwargs).summary()
+    budget = counters["force_budget_n"]
+    assert budget == pytest.approx(0.1 * reference["mean_total_force_n"])
+    # each evaluation steps the multiplier from its logged force
+    multiplier, steps = 0.0, []
+    for r in rows:
+        multiplier = next_multiplier(multiplier, float(r["total_force_n"]), budget, 3.0, 200.0)
+        steps.append(multiplier)
+        assert float(r["force_multiplier"]) == pytest.approx(multiplier)
+    # they press about 10x the budget: the overshoot is clipped to 1, +3 each time
+    assert len(rows) >= 4 and steps == pytest.approx([3.0 * (i + 1) for i in range(len(rows))])
+    assert counters["force_multiplier"] == pytest.approx(steps[-1])
+    # the loss saw the returns less multiplier x Eq. 5's force weight x the stored excess;
+    # the multiplier is 0 before the first evaluation, then one of the evaluations' values
+    assert len(raw) == len(seen) > 0
+    used = set()
+    for a, b in zip(raw, seen, strict=True):
+        charged = a.cost_returns > 1e-7  # float32 returns: the ratio is exact enough here
+        if not charged.any():
+            continue
+        ratio = (b.returns - a.returns)[charged] / a.cost_returns[charged]
+        m = float(ratio.mean()) / RewardWeights().force_per_n
+        np.testing.assert_allclose(ratio, m * RewardWeights().force_per_n, rtol=1e-3, atol=1)
+        used.add(round(m, 3))
+    assert used - {0.0} and used <= {0.0, *(round(m, 3) for m in steps)}
+    # the agent's replay stores each step's excess force, on the steps that pressed past it
+    with np.load(tmp_path / "run" / "replay.npz") as z:
+        costs = z["costs"]
+    assert 0 < (costs > 0).sum() < 0.5 * len(costs) and costs.max() < 1e-4
+
+    # the evaluations rank by success, then by overshoot, then by return
+    def key(r):
+        force = float(r["total_force_n"])
+        over = max(0.0, force / budget - 1.0) if np.isfinite(force) else np.inf
+        return (float(r["success"]), -over, float(r["return"]))
+
+    flagged = [i for i, r in enumerate(rows) if r["best"] == "1"]
+    assert flagged[0] == 0
+    assert all(key(rows[i]) > max(map(key, rows[:i])) for i in flagged[1:])
+    snaps = torch.load(tmp_path / "run" / "snapshots.pt", weights_only=True)["snapshots"]
+    best3 = sorted(map(key, rows), reverse=True)[:3]
+    kept = [(e["success"], -e["over"], e["return"]) for e in snaps]
+    np.testing.assert_allclose(kept, best3, rtol=1e-9)
+    assert len({round(k[1], 6) for k in map(key, rows)}) >= 3  # the overshoots differ
 
 
 def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
