@@ -711,8 +711,8 @@ def train(
 
     def keep_snapshot(entry: dict[str, Any]) -> None:
         """Keep the evaluated network if it is among the ``ensemble_size`` best so far."""
-        worst = min(map(evaluation_rank, snapshots), default=None)
-        if len(snapshots) >= cfg.ensemble_size and evaluation_rank(entry) <= worst:
+        full = len(snapshots) >= cfg.ensemble_size
+        if full and evaluation_rank(entry) <= min(map(evaluation_rank, snapshots)):
             return  # ties go to the older network; nothing to copy
         entry = {
             **entry,
@@ -748,8 +748,8 @@ def train(
         counters["evals"] += 1
         if cfg.ensemble_size > 1:
             keep_snapshot(entry)
-        best = {"success": counters["best_success"], "return": counters["best_return"]}
-        best["over"] = counters.get("best_over", 0.0)
+        best = {"success": counters["best_success"], "return": counters["best_return"],
+                "over": counters.get("best_over", 0.0)}  # fmt: skip
         improved = evaluation_rank(entry) > evaluation_rank(best)
         if improved:
             counters.update(
@@ -1025,9 +1025,9 @@ def train(
                 counters["estimator_tune_updates"] = tuner.updates
                 t0 = timer.add("estimator_tune", t0)
             extra = -cfg.exit_penalty if info["out_of_sight"] else 0.0
-            if excess_per_n:
-                extra += excess_per_n * excess_force_n(info)
-            cost = excess_force_n(info) if cost_key else 0.0
+            excess = excess_force_n(info) if excess_per_n or cost_key else 0.0
+            extra += excess_per_n * excess
+            cost = excess if cost_key else 0.0  # force_budget_fraction: charged at sampling
             replay.add(action, reward + extra, next_obs, terminated, truncated, cost)
             timer.add("store", t0)
             counters["env_steps"] += 1
