@@ -181,6 +181,9 @@ class DQNPolicy:
         For a network trained with ``state_estimator``: the observations are stacks of frames,
         read into stacked state estimates (:class:`agents.dqn.estimator.EstimatedObservation`,
         one call per step, restarted by :meth:`reset`) before the network sees them.
+    turn_threshold_deg : float, default 0.0
+        With ``estimator``: how the stroke memory learns that a move turned the cell
+        (:class:`agents.dqn.estimator.EstimatedObservation`); the run's ``turn_threshold_deg``.
     """
 
     def __init__(
@@ -195,6 +198,7 @@ class DQNPolicy:
         env_options: Mapping[str, Any] | None = None,
         field_guard: bool = False,
         estimator: nn.Module | None = None,
+        turn_threshold_deg: float = 0.0,
     ) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
@@ -211,7 +215,7 @@ class DQNPolicy:
         if estimator is not None:
             from agents.dqn.estimator import EstimatedObservation
 
-            self._estimated = EstimatedObservation(estimator, self.stack)
+            self._estimated = EstimatedObservation(estimator, self.stack, turn_threshold_deg)
         self._numpy = numpy_forward(self.net)  # the MLPs: ≈ 4× faster one observation at a time
         if threads is not None:
             torch.set_num_threads(int(threads))
@@ -321,6 +325,7 @@ def load_policy(
             net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon, shape,
             env_options={"stroke_memory": True} if memory else {}, field_guard=field_guard,
             estimator=estimator,
+            turn_threshold_deg=float(ckpt["config"].get("turn_threshold_deg", 0.0)),
         )  # fmt: skip
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None

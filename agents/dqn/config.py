@@ -112,6 +112,12 @@ class TrainConfig:
     estimator_tune_capacity: int = _f(
         20_000, "state_estimator: visited frame stacks kept for those updates (one in two)"
     )
+    turn_threshold_deg: float = _f(
+        0.0,
+        "state_estimator: the stroke memory takes a move to have turned the cell when the"
+        " polar body's direction about the cell's centre, read from the last two frames'"
+        " moments, changed by more than this [deg]; 0 = the estimator's learned classifier",
+    )
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
@@ -332,6 +338,7 @@ class TrainConfig:
             "force_multiplier_max",
             "exit_penalty",
             "estimator_time_min",
+            "turn_threshold_deg",
         ):
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
@@ -539,11 +546,14 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "fast": {
         "pixels": {
             # the frames are read into state estimates (step 0), and the state preset learns
-            # on those: a CNN trained end to end on the reward stopped at 61-64% in an hour (90.7%
-            # with this, one seed)
+            # on those: a CNN trained end to end on the reward stopped at 61-64% in an hour (97.1%
+            # with this and turn_threshold_deg, one seed)
             **{k: v for k, v in _FAST_STATE.items() if k != "stroke_memory"},
             "state_estimator": True,
             "estimator_time_min": 12.0,
+            # the stroke memory's "the cell turned" from the moments, not the classifier:
+            # a true-state Q-network on the estimates solves 92% against 76% (sixteenth pass)
+            "turn_threshold_deg": 0.4,
             "time_limit_min": 60.0,
             "eval_interval_episodes": 150,
         },

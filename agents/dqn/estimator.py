@@ -73,6 +73,8 @@ _NORMAL = (ESTIMATED_FIELDS.index("normal_cos"), ESTIMATED_FIELDS.index("normal_
 _LEVELS = tuple(sorted(v / 255.0 for v in GREY_LEVELS.values()))
 N_MOMENTS = 6 * len(_LEVELS)
 """Image moments per frame (:func:`frame_moments`)."""
+_CELL_LEVEL = _LEVELS.index(GREY_LEVELS["cell"] / 255.0)
+_POLAR_LEVEL = _LEVELS.index(GREY_LEVELS["polar_body"] / 255.0)
 
 
 def _level_weights() -> torch.Tensor:
@@ -184,17 +186,50 @@ class StateEstimator(nn.Module):
         """Image moments of the last two frames of uint8 stacks, unstandardised ``(n, 60)``."""
         return torch.cat([frame_moments(frames[:, -1]), frame_moments(frames[:, -2])], 1)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """Standardised outputs ``(n, 14)`` of uint8 frames ``(n, stack, H, W)``."""
+    @staticmethod
+    def turn_deg(moments: torch.Tensor) -> torch.Tensor:
+        """How far the cell turned between the last two frames [deg], read from their moments.
+
+        The change of the polar body's direction seen from the cell's centre (the centroids
+        of their grey levels), as a magnitude. A turn of Eq. 3 moves the polar body about
+        1° per step, a fifth of a pixel; the centroids of the anti-aliased shapes resolve that,
+        and a press that does not turn the cell changes it by hundredths of a degree.
+
+        Parameters
+        ----------
+        moments : torch.Tensor
+            ``(n, 60)`` output of :meth:`moments`.
+
+        Returns
+        -------
+        torch.Tensor
+            ``(n,)`` float32, in [0, 180].
+        """
+
+        def direction(frame: int) -> torch.Tensor:
+            m = moments[:, frame * N_MOMENTS : (frame + 1) * N_MOMENTS].reshape(-1, len(_LEVELS), 6)
+            d = m[:, _POLAR_LEVEL, 1:3] - m[:, _CELL_LEVEL, 1:3]
+            return torch.atan2(d[:, 1], d[:, 0])
+
+        change = direction(0) - direction(1)
+        return torch.rad2deg(torch.remainder(change + math.pi, 2 * math.pi) - math.pi).abs()
+
+    def forward(self, frames: torch.Tensor, moments: torch.Tensor | None = None) -> torch.Tensor:
+        """Standardised outputs ``(n, 14)`` of uint8 frames ``(n, stack, H, W)``.
+
+        ``moments`` (:meth:`moments` of the same frames) saves computing them again.
+        """
         if frames.dtype != torch.uint8:
             raise TypeError(f"the state estimator reads uint8 frames, got {frames.dtype}")
         x = frames.float().div_(255.0)
-        moments = (self.moments(frames) - self.moment_mean) / self.moment_scale
+        raw = self.moments(frames) if moments is None else moments
         features = self.cnn(x.contiguous(memory_format=torch.channels_last))
-        return self.head(torch.cat([features, moments], 1))
+        return self.head(torch.cat([features, (raw - self.moment_mean) / self.moment_scale], 1))
 
     @torch.no_grad()
-    def estimate(self, frames: np.ndarray, batch_size: int = 512) -> np.ndarray:
+    def estimate(
+        self, frames: np.ndarray, batch_size: int = 512, turn_threshold_deg: float = 0.0
+    ) -> np.ndarray:
         """Estimates in the state vector's units, ``(n, 14)``; the last column is P(turned).
 
         Parameters
@@ -203,6 +238,10 @@ class StateEstimator(nn.Module):
             ``(n, stack, H, W)`` uint8 stacks, or one ``(stack, H, W)`` stack (then ``(14,)``).
         batch_size : int, default 512
             Stacks per forward pass.
+        turn_threshold_deg : float, default 0.0
+            If > 0, the last column is instead 1.0 where the cell turned by more than this
+            between the last two frames (:meth:`turn_deg`), else 0.0: the moments read a turn
+            more reliably than the learned classifier (BENCHMARKS.md, sixteenth pass).
         """
         frames = np.asarray(frames)
         single = frames.ndim == 3
@@ -214,16 +253,23 @@ class StateEstimator(nn.Module):
             )
         was_training = self.training
         self.eval()
-        out = []
+        out, turns = [], []
         with torch.inference_mode():
             for i in range(0, len(batch), int(batch_size)):
-                chunk = np.ascontiguousarray(batch[i : i + int(batch_size)], dtype=np.uint8)
-                z = self(torch.from_numpy(chunk))
+                chunk = torch.from_numpy(
+                    np.ascontiguousarray(batch[i : i + int(batch_size)], dtype=np.uint8)
+                )
+                moments = self.moments(chunk)
+                z = self(chunk, moments)
                 out.append(z * self.target_scale + self.target_mean)
+                turns.append(self.turn_deg(moments))
         if was_training:
             self.train()
         est = torch.cat(out).numpy() if out else np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)
-        est[:, -1] = 1.0 / (1.0 + np.exp(-est[:, -1]))  # the logit → P(turned)
+        if turn_threshold_deg > 0:
+            est[:, -1] = torch.cat(turns).numpy() > turn_threshold_deg if turns else 0.0
+        else:
+            est[:, -1] = 1.0 / (1.0 + np.exp(-est[:, -1]))  # the logit → P(turned)
         return est[0] if single else est
 
 
@@ -315,11 +361,15 @@ def _loss(estimator: StateEstimator, frames: torch.Tensor, targets: torch.Tensor
 
 
 def _estimate_stacks(
-    estimator: StateEstimator, frames: np.ndarray, stacks: np.ndarray, batch_size: int = 512
+    estimator: StateEstimator,
+    frames: np.ndarray,
+    stacks: np.ndarray,
+    batch_size: int = 512,
+    turn_threshold_deg: float = 0.0,
 ) -> np.ndarray:
     """:meth:`StateEstimator.estimate` of ``frames[stacks]``, gathered one batch at a time."""
     chunks = [
-        estimator.estimate(frames[stacks[i : i + batch_size]], batch_size)
+        estimator.estimate(frames[stacks[i : i + batch_size]], batch_size, turn_threshold_deg)
         for i in range(0, len(stacks), batch_size)
     ]
     return np.concatenate(chunks) if chunks else np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)
@@ -330,6 +380,7 @@ def estimated_states(
     frames: np.ndarray,
     episode_start: np.ndarray,
     batch_size: int = 512,
+    turn_threshold_deg: float = 0.0,
 ) -> np.ndarray:
     """The observation vectors an agent with ``estimator`` had at every frame of recorded episodes.
 
@@ -343,6 +394,9 @@ def estimated_states(
         Frame index of each episode's reset frame.
     batch_size : int, default 512
         Stacks per forward pass.
+    turn_threshold_deg : float, default 0.0
+        How the stroke memory learns that a move turned the cell: 0 from the estimator's
+        classifier, > 0 from the moments (:meth:`StateEstimator.estimate`).
 
     Returns
     -------
@@ -351,7 +405,7 @@ def estimated_states(
     """
     starts = np.asarray(episode_start, dtype=np.int64)
     stacks = _stack_indices(starts, len(frames), estimator.stack)
-    est = _estimate_stacks(estimator, frames, stacks, batch_size)
+    est = _estimate_stacks(estimator, frames, stacks, batch_size, turn_threshold_deg)
     out = np.zeros((len(frames), len(OBS_FIELDS)), dtype=np.float32)
     is_start = np.zeros(len(frames), dtype=bool)
     is_start[starts] = True
@@ -373,11 +427,17 @@ class EstimatedObservation:
     stack : int
         Estimated vectors per output (the reset vector repeated at the start, as
         ``FrameStackObservation`` pads).
+    turn_threshold_deg : float, default 0.0
+        Whether a move turned the cell, for the stroke memory: 0 = the estimator's classifier,
+        > 0 = the moments' reading of the turn above this (:meth:`StateEstimator.estimate`).
     """
 
-    def __init__(self, estimator: StateEstimator, stack: int) -> None:
+    def __init__(
+        self, estimator: StateEstimator, stack: int, turn_threshold_deg: float = 0.0
+    ) -> None:
         self.estimator = estimator.eval()
         self.stack = int(stack)
+        self.turn_threshold_deg = float(turn_threshold_deg)
         self.tracker = StrokeTracker()
         self.seconds = 0.0  # spent estimating [s]
         self._vectors: deque[np.ndarray] = deque(maxlen=self.stack)
@@ -390,7 +450,8 @@ class EstimatedObservation:
     def __call__(self, frames: np.ndarray) -> np.ndarray:
         """The ``(stack, 17)`` observation after the newest frame stack ``(stack_px, H, W)``."""
         t0 = time.perf_counter()
-        vector = self.tracker.update(self.estimator.estimate(frames))
+        estimate = self.estimator.estimate(frames, turn_threshold_deg=self.turn_threshold_deg)
+        vector = self.tracker.update(estimate)
         self.seconds += time.perf_counter() - t0
         if not self._vectors:
             self._vectors.extend([vector] * self.stack)
@@ -404,8 +465,8 @@ class EstimatedStateEnv(gym.Wrapper):
 
     The agent of a ``state_estimator`` run trains in this env: the wrapped env renders the
     frames, the estimator reads them, and the agent's replay memory stores the ``(stack, 17)``
-    estimates (:class:`EstimatedObservation`). Rewards, episode ends and ``info`` are the
-    wrapped env's.
+    estimates (:class:`EstimatedObservation`, ``turn_threshold_deg`` as there). Rewards,
+    episode ends and ``info`` are the wrapped env's.
     """
 
     def __init__(
@@ -414,9 +475,10 @@ class EstimatedStateEnv(gym.Wrapper):
         estimator: StateEstimator,
         stack: int,
         visited: VisitedFrames | None = None,
+        turn_threshold_deg: float = 0.0,
     ) -> None:
         super().__init__(env)
-        self._estimate = EstimatedObservation(estimator, stack)
+        self._estimate = EstimatedObservation(estimator, stack, turn_threshold_deg)
         self.visited = visited
         shape = (int(stack), len(OBS_FIELDS)) if int(stack) > 1 else (len(OBS_FIELDS),)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)

@@ -9,7 +9,9 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    state vector from the demonstrations' frames (:func:`agents.dqn.estimator.fit_estimator`,
    ``estimator_time_min``); from then on the agent's observations are its stacked estimates
    (:class:`agents.dqn.estimator.EstimatedStateEnv`), the demonstrations' included, and the
-   Q-network is an MLP on them. The fitted estimator is saved in every checkpoint.
+   Q-network is an MLP on them. The fitted estimator is saved in every checkpoint. With
+   ``turn_threshold_deg`` > 0 the stroke memory takes "the move turned the cell" from the image
+   moments of the last two frames instead of the estimator's classifier.
 3. **Step 1** (``prior_step1``) — ``pretrain_updates`` updates on batches of demonstrations
    only; no env interaction.
 4. **Step 2** — ε-greedy interaction starting from step 1's network: ``learning_starts``
@@ -525,7 +527,9 @@ def train(
     )
     tuner: EstimatorTuner | None = None
     if estimator is not None:
-        env = EstimatedStateEnv(env, estimator, cfg.stack, visited=visited)
+        env = EstimatedStateEnv(
+            env, estimator, cfg.stack, visited=visited, turn_threshold_deg=cfg.turn_threshold_deg
+        )
     # training reward − paper's reward per newton of F_I (0 unless force_weight_scale ≠ 1)
     extra_force_per_n = (cfg.force_weight_scale - 1.0) * RewardWeights().force_per_n
     # training reward per newton of F_I beyond the turning threshold (excess_force_weight_scale)
@@ -732,7 +736,12 @@ def train(
         if eval_env is None:
             eval_env = cellsim.make_env(**cfg.env_kwargs())
         greedy = DQNPolicy(  # sets eval mode; plays the frames through the estimator if any
-            policy_net, cfg.obs_mode, cfg.stack, threads=None, estimator=estimator
+            policy_net,
+            cfg.obs_mode,
+            cfg.stack,
+            threads=None,
+            estimator=estimator,
+            turn_threshold_deg=cfg.turn_threshold_deg,
         )
         played = [run_episode(greedy, eval_env, seed) for seed in eval_seeds]
         online.train()
@@ -914,7 +923,12 @@ def train(
             )
         estimator.eval()
         if cfg.prior_step1 or cfg.prior_step2:  # the demonstrations as the agent would see them
-            states = estimated_states(estimator, demo_data["frames"], demo_data["episode_start"])
+            states = estimated_states(
+                estimator,
+                demo_data["frames"],
+                demo_data["episode_start"],
+                turn_threshold_deg=cfg.turn_threshold_deg,
+            )
             demo_buf = demo_buffer({**demo_data, "states": states}, "state")
         if visited is not None:  # estimator_tune_interval: step 2 goes on fitting it
             assert demo_data is not None

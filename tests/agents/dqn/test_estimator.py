@@ -155,6 +155,75 @@ def test_env_wrapper_and_policy_read_the_frames_the_same_way(demo_arrays):
     np.testing.assert_allclose(np.stack([online(s) for s in stacks]), batch, atol=1e-5)
 
 
+def _expert_episode(seed: int, steps: int = 500) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame stacks, contact flags and turned flags along one probing-expert episode."""
+    env = cellsim.make_env(stack=4, obs_mode="pixels")
+    truth = cellsim.make_env(stack=1, obs_mode="state", stroke_memory=True)
+    expert = ProbingExpertPolicy()
+    expert.reset(np.random.default_rng(seed))
+    frames, _ = env.reset(seed=seed)
+    truth.reset(seed=seed)
+    stacks, contact, turned = [], [], []
+    for _ in range(steps):
+        action = expert.act(None, truth)
+        truth.step(action)
+        frames, _, terminated, truncated, info = env.step(action)
+        stacks.append(frames)
+        contact.append(bool(info["in_contact"]))
+        turned.append(bool(info["in_contact"]) and info["rotated_deg"] != 0.0)
+        if terminated or truncated:
+            break
+    return np.stack(stacks), np.array(contact), np.array(turned)
+
+
+def test_the_moments_read_the_turns_of_the_cell():
+    """A turn moves the polar body ~1° about the cell's centre; a press without one does not."""
+    stacks, contact, turned = _expert_episode(seed=23)
+    est = StateEstimator(4)
+    degrees = est.turn_deg(est.moments(torch.from_numpy(stacks))).numpy()
+    assert turned.sum() > 30 and (contact & ~turned).sum() > 10  # both kinds of press
+    assert np.median(degrees[turned]) == pytest.approx(1.0, abs=0.15)
+    assert np.all(degrees[~contact] < 0.05)  # moving in free space turns nothing
+    right = (degrees > 0.4) == turned
+    assert right[contact].mean() > 0.95
+    assert np.sum((degrees > 0.4) & ~turned) <= 1  # a press without a turn is not read as one
+    # estimate(turn_threshold_deg=) puts that reading in the last column, as 0 or 1
+    read = est.estimate(stacks, turn_threshold_deg=0.4)[:, -1]
+    np.testing.assert_array_equal(read, (degrees > 0.4).astype(np.float32))
+    p = est.estimate(stacks)[:, -1]  # by default the (untrained) classifier's probability
+    assert np.all((p > 0) & (p < 1)) and len(np.unique(p)) > 2
+
+
+@pytest.mark.parametrize("threshold", [0.0, 0.4])
+def test_replayed_and_online_estimates_agree_for_both_turn_readings(demo_arrays, threshold):
+    est = StateEstimator(4).eval()
+    ep = slice(0, int(demo_arrays["episode_length"][0]) + 1)
+    frames = demo_arrays["frames"][ep]
+    batch = estimated_states(est, frames, np.array([0]), turn_threshold_deg=threshold)
+    online = EstimatedObservation(est, 1, turn_threshold_deg=threshold)
+    stacks = [np.stack([frames[max(0, i - k)] for k in (3, 2, 1, 0)]) for i in range(len(frames))]
+    np.testing.assert_allclose(np.stack([online(s) for s in stacks]), batch, atol=1e-5)
+
+
+def test_the_policy_reads_turns_as_its_run_was_configured(tmp_path):
+    est = StateEstimator(4)
+    net = make_network("mlp", (4, len(OBS_FIELDS)), 5, hidden_sizes=(16,))
+    cfg = preset("fast", "pixels").replace(hidden_sizes=(16,))
+    ckpt = {
+        "config": cfg.to_dict(),
+        "env_spec": {"obs_mode": "pixels", "stack": 4, "obs_shape": [4, 80, 80],
+                     "q_obs_shape": [4, len(OBS_FIELDS)], "n_actions": 5, "env_kwargs": {}},
+        "network": net.state_dict(),
+        "estimator": est.state_dict(),
+        "counters": {"phase": "done"},
+    }  # fmt: skip
+    save_checkpoint(tmp_path / "new.pt", ckpt)
+    assert load_policy(tmp_path / "new.pt")._estimated.turn_threshold_deg == 0.4
+    old = {**ckpt, "config": {k: v for k, v in ckpt["config"].items() if k != "turn_threshold_deg"}}
+    save_checkpoint(tmp_path / "old.pt", old)  # a run from before the setting: the classifier
+    assert load_policy(tmp_path / "old.pt")._estimated.turn_threshold_deg == 0.0
+
+
 def test_config_checks_the_estimator_settings():
     cfg = preset("fast", "pixels")
     assert cfg.state_estimator and cfg.network == "mlp" and cfg.obs_mode == "pixels"
@@ -174,6 +243,9 @@ def test_config_checks_the_estimator_settings():
         preset("fast", "state").replace(estimator_tune_interval=64)
     with pytest.raises(ValueError, match=r"estimator_tune_batch_size.*≥ 2"):
         cfg.replace(estimator_tune_batch_size=1)
+    assert cfg.turn_threshold_deg == 0.4
+    with pytest.raises(ValueError, match=r"turn_threshold_deg.*≥ 0"):
+        cfg.replace(turn_threshold_deg=-1.0)
 
 
 def test_state_vector_is_the_state_observation_whatever_the_obs_mode():
