@@ -71,14 +71,14 @@ def play(
         while True:
             truth = np.append(env.unwrapped.state_vector(), turned)
             if mask.any():
-                read = estimator.estimate(frames, turn_threshold_deg=turn_threshold_deg)
+                read = estimator.estimate(frames)  # the classifier's P(turned) last
+                moments = estimator.moments(torch.from_numpy(frames[None]))
+                degrees = float(estimator.turn_deg(moments)[0])
+                readings = {"classifier": read[-1] > 0.5, "moments": degrees > 0.4}
+                if turn_threshold_deg > 0:
+                    read[-1] = float(degrees > turn_threshold_deg)
                 truth = np.where(mask, read, truth)
                 if contact:
-                    moments = estimator.moments(torch.from_numpy(frames[None]))
-                    readings = {
-                        "classifier": estimator.estimate(frames)[-1] > 0.5,
-                        "moments": float(estimator.turn_deg(moments)[0]) > 0.4,
-                    }
                     errors["turns" if turned else "presses"] += 1
                     for name, said in readings.items():
                         if said != bool(turned):  # [false turns, missed turns]

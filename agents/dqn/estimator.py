@@ -262,7 +262,8 @@ class StateEstimator(nn.Module):
                 moments = self.moments(chunk)
                 z = self(chunk, moments)
                 out.append(z * self.target_scale + self.target_mean)
-                turns.append(self.turn_deg(moments))
+                if turn_threshold_deg > 0:
+                    turns.append(self.turn_deg(moments))
         if was_training:
             self.train()
         est = torch.cat(out).numpy() if out else np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)
