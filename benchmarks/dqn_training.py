@@ -16,9 +16,11 @@ thread and on one per physical core (the preset's ``torch_threads = 0``): how ma
 Part 1c — choosing one action (one observation through the preset's MLP), with torch and with
 the numpy forward pass acting and greedy evaluations use (``agents.dqn.networks.numpy_forward``).
 
-Part 1d — the pixel preset's state estimator (:mod:`agents.dqn.estimator`): one step-0 update
-(a batch of 128 stacks of 4×80×80 frames, both cores) and reading one stack while acting (one
-thread and both), against the pixel env's own step.
+Part 1d — the pixel preset's state estimator (:mod:`agents.dqn.estimator`): the image moments
+of one frame and of 128 (numpy, against the torch code they replaced), one step-0 update (a
+batch of 128 stacks of 4×80×80 frames, both cores) with the moments computed per batch and once
+per frame, and reading one stack while acting (one thread and both) with both frames' moments
+and with the older frame's kept (``EstimatedObservation``), against the pixel env's own step.
 
 Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
 (``--obs pixels`` or ``state``; pixels with a 200-update step 0) and its split of the wall time
@@ -172,28 +174,77 @@ def state_preset_acting(anchor: float, n: int = 5000) -> None:
         print(f"| {name} | {us:.1f} | {1e6 / anchor:.1f} | {us * anchor / 1e6:.2f} |")
 
 
+def _torch_frame_moments(frames: torch.Tensor) -> torch.Tensor:
+    """The torch version of :func:`~agents.dqn.estimator.frame_moments` it replaced (anchor)."""
+    from agents.dqn.estimator import _WEIGHTS, _basis
+
+    n, h, w = frames.shape
+    weight = torch.from_numpy(_WEIGHTS)[frames.reshape(n, h * w).long()]  # (n, HW, 5)
+    raw = weight.transpose(1, 2) @ torch.from_numpy(_basis(h, w).T.copy())  # (n, 5, 6)
+    area = raw[..., 0] + 1e-3
+    mx, my = raw[..., 1] / area, raw[..., 2] / area
+    vx, vy = raw[..., 3] / area - mx * mx, raw[..., 4] / area - my * my
+    cxy = raw[..., 5] / area - mx * my
+    moments = torch.stack([area * (10.0 / (h * w)), mx, my, vx * 10.0, vy * 10.0, cxy * 10.0], 2)
+    return moments.reshape(n, -1)
+
+
 def estimator_speed(anchor: float) -> None:
     """Part 1d: the state estimator's step-0 update and its per-step reading of the frames."""
-    from agents.dqn.estimator import StateEstimator
+    from agents.dqn.estimator import EstimatedObservation, StateEstimator, frame_moments
 
     torch.manual_seed(0)
     est = StateEstimator(4)
     opt = torch.optim.Adam(est.parameters(), lr=1e-3)
-    frames = torch.randint(0, 256, (128, 4, 80, 80), dtype=torch.uint8)
-    target = torch.zeros(128, 14)
+    env = cellsim.make_env(stack=4, obs_mode="pixels")  # real frames of one random walk
+    rng = np.random.default_rng(0)
+    stacks = [env.reset(seed=0)[0]]
+    while len(stacks) < 400:
+        obs, _, term, trunc, _ = env.step(int(rng.integers(5)))
+        stacks.append(env.reset()[0] if term or trunc else obs)
+    stacks = np.stack(stacks)
+    batch = torch.from_numpy(stacks[:128])
+    per_frame = frame_moments(stacks[:, -1])
+    gap = float((_torch_frame_moments(batch[:, -1]) - per_frame[:128]).abs().max())
     print("\n## Part 1d: the pixel preset's state estimator\n")
+    print(f"(numpy and torch moments of the same 128 frames differ by at most {gap:.1e})\n")
     print("| operation | threads | per second | ms each | anchor: pixel env steps/s | × env step |")
     print("|---|---|---|---|---|---|")
+    target = torch.zeros(128, 14)
 
-    def fit_update() -> None:
-        loss = torch.nn.functional.mse_loss(est(frames), target)
+    def fit_update(moments: torch.Tensor | None) -> None:
+        loss = torch.nn.functional.mse_loss(est(batch, moments), target)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
 
-    stack = np.zeros((4, 80, 80), np.uint8)
-    rows = [("step-0 update, batch 128", fit_update, 10, resolve_threads(0))]
-    rows += [("reading one stack", lambda: est.estimate(stack), 300, t) for t in (1, 2)]
+    known = torch.cat([per_frame[:128], per_frame[:128]], 1)  # the cost, not the numbers
+    online = EstimatedObservation(est, 4)
+    step = iter(range(10**9))
+
+    def read_online() -> None:
+        i = next(step) % len(stacks)
+        if i == 0:
+            online.reset()
+        online(stacks[i])
+
+    one = torch.from_numpy(stacks[:1, -1].copy())
+    rows = [
+        ("moments of one frame, torch (the old code)", lambda: _torch_frame_moments(one), 300, 1),
+        ("moments of one frame, numpy", lambda: frame_moments(one), 300, 1),
+        ("moments of 128 frames, torch (the old code)", lambda: _torch_frame_moments(batch[:, -1]),
+         20, 1),
+        ("moments of 128 frames, numpy", lambda: frame_moments(batch[:, -1]), 20, 1),
+        ("step-0 update, batch 128, moments per batch (numpy)", lambda: fit_update(None),
+         10, resolve_threads(0)),
+        ("step-0 update, batch 128, moments computed once per frame", lambda: fit_update(known),
+         10, resolve_threads(0)),
+    ]  # fmt: skip
+    for t in (1, 2):
+        rows.append(("reading one stack, both frames' moments", lambda: est.estimate(stacks[7]),
+                     300, t))  # fmt: skip
+        rows.append(("reading one stack while acting (`EstimatedObservation`)", read_online,
+                     300, t))  # fmt: skip
     for name, fn, n, threads in rows:
         torch.set_num_threads(threads)
         fn()
@@ -202,7 +253,7 @@ def estimator_speed(anchor: float) -> None:
             fn()
         rate = n / (time.perf_counter() - t0)
         print(f"| {name} | {threads} | {rate:.1f} | {1e3 / rate:.2f} | {anchor:.0f} | "
-              f"{anchor / rate:.0f} |")  # fmt: skip
+              f"{anchor / rate:.2f} |")  # fmt: skip
     torch.set_num_threads(resolve_threads(0))
 
 

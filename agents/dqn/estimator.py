@@ -77,43 +77,47 @@ _CELL_LEVEL = _LEVELS.index(GREY_LEVELS["cell"] / 255.0)
 _POLAR_LEVEL = _LEVELS.index(GREY_LEVELS["polar_body"] / 255.0)
 
 
-def _level_weights() -> torch.Tensor:
+def _level_weights() -> np.ndarray:
     """``(256, 5)``: the weight of each grey level of :data:`_LEVELS` for every uint8 value."""
     values = np.arange(256) / 255.0
     levels = np.asarray(_LEVELS)
     table = np.stack(
         [np.interp(values, levels, np.eye(len(levels))[k]) for k in range(len(levels))]
     )
-    return torch.from_numpy(table.T.astype(np.float32))
+    return np.ascontiguousarray(table.T, dtype=np.float32)
 
 
 _WEIGHTS = _level_weights()
-_BASES: dict[tuple[int, int], torch.Tensor] = {}
+_MOMENT_CHUNK = 1024  # frames per look-up in frame_moments (131 MB of weights at 80×80)
+_BASES: dict[tuple[int, int], np.ndarray] = {}
 
 
-def _basis(h: int, w: int) -> torch.Tensor:
-    """``(H·W, 6)``: 1, x, y, x², y², xy of every pixel, x and y in [−1, 1] (cached)."""
+def _basis(h: int, w: int) -> np.ndarray:
+    """``(6, H·W)``: 1, x, y, x², y², xy of every pixel, x and y in [−1, 1] (cached)."""
     if (h, w) not in _BASES:
-        ys, xs = torch.meshgrid(
-            torch.linspace(-1.0, 1.0, h), torch.linspace(-1.0, 1.0, w), indexing="ij"
+        ys, xs = np.meshgrid(
+            np.linspace(-1.0, 1.0, h, dtype=np.float32),
+            np.linspace(-1.0, 1.0, w, dtype=np.float32),
+            indexing="ij",
         )
         ys, xs = ys.reshape(-1), xs.reshape(-1)
-        _BASES[h, w] = torch.stack([torch.ones_like(xs), xs, ys, xs * xs, ys * ys, xs * ys], 1)
+        _BASES[h, w] = np.stack([np.ones_like(xs), xs, ys, xs * xs, ys * ys, xs * ys])
     return _BASES[h, w]
 
 
-def frame_moments(frames: torch.Tensor) -> torch.Tensor:
+def frame_moments(frames: torch.Tensor | np.ndarray) -> torch.Tensor:
     """Area, centroid and second moments of each grey level of abstract frames.
 
     Each pixel belongs to the grey levels of :data:`cellsim.render.GREY_LEVELS` with triangular
     weights (1 at the level, falling to 0 at the next level up or down), so an anti-aliased edge
     pixel counts partly to both shapes it mixes. Per level: area (share of the frame × 10),
     centroid (x rightwards and y downwards, the image's rows, in [−1, 1] across the frame) and
-    the variances and covariance of x and y (× 10).
+    the variances and covariance of x and y (× 10). Computed in numpy, a table look-up and one
+    matrix product per frame; each frame's moments do not depend on the others in the batch.
 
     Parameters
     ----------
-    frames : torch.Tensor
+    frames : torch.Tensor or numpy.ndarray
         ``(n, H, W)`` uint8 grey levels.
 
     Returns
@@ -121,16 +125,19 @@ def frame_moments(frames: torch.Tensor) -> torch.Tensor:
     torch.Tensor
         ``(n, 30)`` float32: the six moments of each of the five levels, level by level.
     """
-    n, h, w = frames.shape
-    weight = _WEIGHTS[frames.reshape(n, h * w).long()]  # (n, HW, 5)
-    raw = weight.transpose(1, 2) @ _basis(h, w)  # (n, 5, 6) sums of 1, x, y, x², y², xy
-    area = raw[..., 0] + 1e-3
-    mx, my = raw[..., 1] / area, raw[..., 2] / area
-    vx = raw[..., 3] / area - mx * mx
-    vy = raw[..., 4] / area - my * my
-    cxy = raw[..., 5] / area - mx * my
-    moments = torch.stack([area * (10.0 / (h * w)), mx, my, vx * 10.0, vy * 10.0, cxy * 10.0], 2)
-    return moments.reshape(n, -1)
+    arr = frames.numpy() if isinstance(frames, torch.Tensor) else np.asarray(frames)
+    n, h, w = arr.shape
+    raw = np.empty((n, 6, len(_LEVELS)), dtype=np.float32)  # sums of 1, x, y, x², y², xy
+    for i in range(0, n, _MOMENT_CHUNK):  # the look-up table's (chunk, HW, 5) weights at a time
+        weight = _WEIGHTS.take(arr[i : i + _MOMENT_CHUNK].reshape(-1, h * w), axis=0)
+        np.matmul(_basis(h, w), weight, out=raw[i : i + _MOMENT_CHUNK])
+    area = raw[:, 0] + 1e-3
+    mx, my = raw[:, 1] / area, raw[:, 2] / area
+    vx = raw[:, 3] / area - mx * mx
+    vy = raw[:, 4] / area - my * my
+    cxy = raw[:, 5] / area - mx * my
+    moments = np.stack([area * (10.0 / (h * w)), mx, my, vx * 10.0, vy * 10.0, cxy * 10.0], 2)
+    return torch.from_numpy(np.ascontiguousarray(moments, dtype=np.float32).reshape(n, -1))
 
 
 class StateEstimator(nn.Module):
@@ -228,7 +235,11 @@ class StateEstimator(nn.Module):
 
     @torch.no_grad()
     def estimate(
-        self, frames: np.ndarray, batch_size: int = 512, turn_threshold_deg: float = 0.0
+        self,
+        frames: np.ndarray,
+        batch_size: int = 512,
+        turn_threshold_deg: float = 0.0,
+        moments: torch.Tensor | np.ndarray | None = None,
     ) -> np.ndarray:
         """Estimates in the state vector's units, ``(n, 14)``; the last column is P(turned).
 
@@ -242,6 +253,9 @@ class StateEstimator(nn.Module):
             If > 0, the last column is instead 1.0 where the cell turned by more than this
             between the last two frames (:meth:`turn_deg`), else 0.0: the moments read a turn
             more reliably than the learned classifier (BENCHMARKS.md, sixteenth pass).
+        moments : torch.Tensor or numpy.ndarray, optional
+            ``(n, 60)`` (or ``(60,)`` with one stack): :meth:`moments` of these stacks, if
+            already known (the same numbers: each frame's moments are its own).
         """
         frames = np.asarray(frames)
         single = frames.ndim == 3
@@ -251,19 +265,23 @@ class StateEstimator(nn.Module):
             raise CellsimError(
                 f"the state estimator reads stacks of shape {expected}, got {frames.shape}"
             )
+        known = None
+        if moments is not None:
+            known = torch.as_tensor(moments, dtype=torch.float32).reshape(len(batch), -1)
         was_training = self.training
-        self.eval()
+        if was_training:
+            self.eval()
         out, turns = [], []
         with torch.inference_mode():
             for i in range(0, len(batch), int(batch_size)):
                 chunk = torch.from_numpy(
                     np.ascontiguousarray(batch[i : i + int(batch_size)], dtype=np.uint8)
                 )
-                moments = self.moments(chunk)
-                z = self(chunk, moments)
+                m = self.moments(chunk) if known is None else known[i : i + int(batch_size)]
+                z = self(chunk, m)
                 out.append(z * self.target_scale + self.target_mean)
                 if turn_threshold_deg > 0:
-                    turns.append(self.turn_deg(moments))
+                    turns.append(self.turn_deg(m))
         if was_training:
             self.train()
         est = torch.cat(out).numpy() if out else np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)
@@ -353,12 +371,22 @@ def _targets(data: Mapping[str, np.ndarray]) -> np.ndarray:
     )
 
 
-def _loss(estimator: StateEstimator, frames: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+def _loss(
+    estimator: StateEstimator,
+    frames: torch.Tensor,
+    targets: torch.Tensor,
+    moments: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Step 0's loss: MSE on the standardised fields, binary cross-entropy on "turned"."""
-    out = estimator(frames)
+    out = estimator(frames, moments)
     return nn.functional.mse_loss(
         out[:, :-1], targets[:, :-1]
     ) + nn.functional.binary_cross_entropy_with_logits(out[:, -1], targets[:, -1])
+
+
+def _stack_moments(per_frame: torch.Tensor, stacks: np.ndarray) -> torch.Tensor:
+    """:meth:`StateEstimator.moments` of ``frames[stacks]`` from each frame's ``(F, 30)``."""
+    return torch.cat([per_frame[stacks[:, -1]], per_frame[stacks[:, -2]]], 1)
 
 
 def _estimate_stacks(
@@ -367,12 +395,17 @@ def _estimate_stacks(
     stacks: np.ndarray,
     batch_size: int = 512,
     turn_threshold_deg: float = 0.0,
+    per_frame: torch.Tensor | None = None,
 ) -> np.ndarray:
-    """:meth:`StateEstimator.estimate` of ``frames[stacks]``, gathered one batch at a time."""
-    chunks = [
-        estimator.estimate(frames[stacks[i : i + batch_size]], batch_size, turn_threshold_deg)
-        for i in range(0, len(stacks), batch_size)
-    ]
+    """:meth:`StateEstimator.estimate` of ``frames[stacks]``, gathered one batch at a time.
+
+    ``per_frame``: :func:`frame_moments` of ``frames``, if already known.
+    """
+    chunks = []
+    for i in range(0, len(stacks), batch_size):
+        idx = stacks[i : i + batch_size]
+        m = None if per_frame is None else _stack_moments(per_frame, idx)
+        chunks.append(estimator.estimate(frames[idx], batch_size, turn_threshold_deg, m))
     return np.concatenate(chunks) if chunks else np.zeros((0, len(ESTIMATED_FIELDS)), np.float32)
 
 
@@ -382,6 +415,7 @@ def estimated_states(
     episode_start: np.ndarray,
     batch_size: int = 512,
     turn_threshold_deg: float = 0.0,
+    moments: torch.Tensor | None = None,
 ) -> np.ndarray:
     """The observation vectors an agent with ``estimator`` had at every frame of recorded episodes.
 
@@ -398,6 +432,9 @@ def estimated_states(
     turn_threshold_deg : float, default 0.0
         How the stroke memory learns that a move turned the cell: 0 from the estimator's
         classifier, > 0 from the moments (:meth:`StateEstimator.estimate`).
+    moments : torch.Tensor, optional
+        ``(F, 30)`` :func:`frame_moments` of ``frames``, if already known
+        (:attr:`EstimatorFit.moments`); the same estimates, without computing them again.
 
     Returns
     -------
@@ -406,7 +443,7 @@ def estimated_states(
     """
     starts = np.asarray(episode_start, dtype=np.int64)
     stacks = _stack_indices(starts, len(frames), estimator.stack)
-    est = _estimate_stacks(estimator, frames, stacks, batch_size, turn_threshold_deg)
+    est = _estimate_stacks(estimator, frames, stacks, batch_size, turn_threshold_deg, moments)
     out = np.zeros((len(frames), len(OBS_FIELDS)), dtype=np.float32)
     is_start = np.zeros(len(frames), dtype=bool)
     is_start[starts] = True
@@ -431,6 +468,13 @@ class EstimatedObservation:
     turn_threshold_deg : float, default 0.0
         Whether a move turned the cell, for the stroke memory: 0 = the estimator's classifier,
         > 0 = the moments' reading of the turn above this (:meth:`StateEstimator.estimate`).
+
+    Notes
+    -----
+    The estimator's input includes the image moments of the last two frames. Stepping through an
+    episode, the second-to-last frame of each stack is the last of the one before, so its
+    moments are kept from that call and only the newest frame's are computed (the same numbers
+    as computing both: each frame's moments are its own).
     """
 
     def __init__(
@@ -442,16 +486,33 @@ class EstimatedObservation:
         self.tracker = StrokeTracker()
         self.seconds = 0.0  # spent estimating [s]
         self._vectors: deque[np.ndarray] = deque(maxlen=self.stack)
+        self._last: tuple[np.ndarray, torch.Tensor] | None = None  # newest frame, its moments
 
     def reset(self) -> None:
         """Start an episode."""
         self.tracker.reset()
         self._vectors.clear()
+        self._last = None
+
+    def _moments(self, frames: np.ndarray) -> torch.Tensor:
+        """:meth:`StateEstimator.moments` of one stack ``(1, 60)``, the older frame's kept."""
+        newest = frame_moments(frames[-1:])
+        if self._last is not None and np.array_equal(self._last[0], frames[-2]):
+            older = self._last[1]
+        elif np.array_equal(frames[-1], frames[-2]):  # the reset stack repeats its frame
+            older = newest
+        else:
+            older = frame_moments(frames[-2:-1])
+        self._last = (frames[-1].copy(), newest)
+        return torch.cat([newest, older], 1)
 
     def __call__(self, frames: np.ndarray) -> np.ndarray:
         """The ``(stack, 17)`` observation after the newest frame stack ``(stack_px, H, W)``."""
         t0 = time.perf_counter()
-        estimate = self.estimator.estimate(frames, turn_threshold_deg=self.turn_threshold_deg)
+        frames = np.asarray(frames)
+        estimate = self.estimator.estimate(
+            frames, turn_threshold_deg=self.turn_threshold_deg, moments=self._moments(frames)
+        )
         vector = self.tracker.update(estimate)
         self.seconds += time.perf_counter() - t0
         if not self._vectors:
@@ -641,12 +702,16 @@ class EstimatorFit:
         On the held-out episodes' frames: ``mae`` (field → mean absolute error in the state
         vector's units), ``indentation_mae_um`` (in contact only, µm), ``polar_mae_deg`` (the
         polar body's direction, degrees), ``turned_accuracy`` and ``frames``.
+    moments : torch.Tensor or None
+        ``(F, 30)`` :func:`frame_moments` of the demonstrations' frames, computed once for the
+        fit; :func:`estimated_states` takes them to read the demonstrations again.
     """
 
     estimator: StateEstimator
     updates: int
     seconds: float
     validation: dict[str, Any] = field(default_factory=dict)
+    moments: torch.Tensor | None = None
 
 
 def fit_estimator(
@@ -704,6 +769,8 @@ def fit_estimator(
     starts = np.asarray(data["episode_start"], dtype=np.int64)
     if len(starts) < 2:
         raise CellsimError("the state estimator needs demonstrations of at least 2 episodes")
+    t0 = time.perf_counter()  # the budget counts the moments, computed once for every frame
+    per_frame = frame_moments(frames)
     targets = _targets(data)
     stacks = _stack_indices(starts, len(frames), stack)
     episode = np.searchsorted(starts, np.arange(len(frames)), side="right") - 1
@@ -721,13 +788,12 @@ def fit_estimator(
     est.target_scale.copy_(torch.from_numpy(scale))
     with torch.no_grad():  # the moments' spread on up to 4096 training stacks
         sample = train_idx[rng.integers(len(train_idx), size=min(4096, len(train_idx)))]
-        m = est.moments(torch.from_numpy(frames[stacks[sample]]))
+        m = _stack_moments(per_frame, stacks[sample])
         est.moment_mean.copy_(m.mean(0))
         est.moment_scale.copy_(m.std(0) + 1e-4)
     optimizer = torch.optim.Adam(est.parameters(), lr=learning_rate)
     norm_targets = torch.from_numpy((targets - mean) / scale)
 
-    t0 = time.perf_counter()
     updates, next_log = 0, 30.0
 
     def used() -> float:
@@ -743,7 +809,8 @@ def fit_estimator(
         for group in optimizer.param_groups:
             group["lr"] = learning_rate * (1.0 - 0.9 * used())
         idx = train_idx[rng.integers(len(train_idx), size=batch_size)]
-        loss = _loss(est, torch.from_numpy(frames[stacks[idx]]), norm_targets[idx])
+        x = torch.from_numpy(frames[stacks[idx]])
+        loss = _loss(est, x, norm_targets[idx], _stack_moments(per_frame, stacks[idx]))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -754,7 +821,7 @@ def fit_estimator(
     seconds = time.perf_counter() - t0
     est.eval()
 
-    pred = _estimate_stacks(est, frames, stacks[val_idx])  # not all held-out stacks at once
+    pred = _estimate_stacks(est, frames, stacks[val_idx], per_frame=per_frame)
     true = targets[val_idx]
     mae = {name: float(np.mean(np.abs(pred[:, j] - true[:, j]))) for j, name in
            enumerate(ESTIMATED_FIELDS[:-1])}  # fmt: skip
@@ -777,4 +844,4 @@ def fit_estimator(
         if len(val_idx)
         else math.nan,
     }
-    return EstimatorFit(est, updates, seconds, validation)
+    return EstimatorFit(est, updates, seconds, validation, per_frame)

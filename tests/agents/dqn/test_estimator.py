@@ -55,6 +55,58 @@ def test_moments_of_a_rectangle_and_of_mixed_pixels():
     assert m[:3, 0].max() < 1e-2
 
 
+def test_each_frames_moments_are_its_own_whatever_the_batch(demo_arrays, monkeypatch):
+    """Computed alone, in a batch or across look-up chunks: the same numbers, bit for bit."""
+    import agents.dqn.estimator as estimator_module
+
+    frames = demo_arrays["frames"][:40]
+    batch = frame_moments(frames).numpy()
+    alone = np.concatenate([frame_moments(frames[i : i + 1]).numpy() for i in range(40)])
+    np.testing.assert_array_equal(batch, alone)
+    monkeypatch.setattr(estimator_module, "_MOMENT_CHUNK", 7)
+    np.testing.assert_array_equal(frame_moments(torch.from_numpy(frames)).numpy(), batch)
+    assert len(np.unique(batch[:, 1])) > 1  # the frames differ, so the check means something
+
+
+def test_online_reading_keeps_the_older_frames_moments_only_when_it_is_that_frame(
+    demo_arrays, monkeypatch
+):
+    """EstimatedObservation computes one frame's moments per step and answers as estimate()."""
+    import agents.dqn.estimator as estimator_module
+
+    est = StateEstimator(4).eval()
+    frames = demo_arrays["frames"]
+    n0 = int(demo_arrays["episode_length"][0]) + 1  # episode 0's frames, then episode 1's
+    stacks = [np.stack([frames[max(0, i - k)] for k in (3, 2, 1, 0)]) for i in range(n0)]
+    stacks += [np.stack([frames[n0 + max(0, i - k)] for k in (3, 2, 1, 0)]) for i in range(30)]
+    late = stacks[5]  # replayed out of order, without a reset
+    assert not np.array_equal(late[-1], late[-2])
+    counted = []
+
+    def counting(f):
+        counted.append(len(f))
+        return frame_moments(f)
+
+    monkeypatch.setattr(estimator_module, "frame_moments", counting)
+    online = EstimatedObservation(est, 1, turn_threshold_deg=0.4)
+    got = []
+    for i, stack in enumerate(stacks):
+        if i == n0:
+            online.reset()
+        got.append(online(stack))
+    assert sum(counted) == len(stacks)  # one new frame per step
+    late_vector = online(late)
+    assert sum(counted) == len(stacks) + 2  # a stack that does not follow: both frames
+    monkeypatch.undo()
+    tracker, want = StrokeTracker(), []
+    for i, stack in enumerate(stacks):
+        if i == n0:
+            tracker.reset()
+        want.append(tracker.update(est.estimate(stack, turn_threshold_deg=0.4)))
+    np.testing.assert_array_equal(np.stack(got), np.stack(want))
+    np.testing.assert_array_equal(late_vector[:13], est.estimate(late)[:13])
+
+
 def test_turn_labels_mark_rewritten_turn_fields():
     memory = np.array(
         [
@@ -104,6 +156,15 @@ def test_fit_learns_far_better_than_the_mean_and_reports_held_out_errors(demo_ar
     assert v["polar_mae_deg"] < 45.0  # a uniformly wrong direction errs by 90° on average
     assert v["turned_accuracy"] > 0.75
     assert not fit.estimator.training
+    # the moments it computed once for every frame, for estimated_states to reuse
+    frames = demo_arrays["frames"]
+    assert fit.moments.shape == (len(frames), 30)
+    np.testing.assert_array_equal(fit.moments[::97].numpy(), frame_moments(frames[::97]).numpy())
+    starts = demo_arrays["episode_start"]
+    np.testing.assert_array_equal(
+        estimated_states(fit.estimator, frames, starts, moments=fit.moments),
+        estimated_states(fit.estimator, frames, starts),
+    )
 
 
 def test_fit_refuses_demonstrations_it_cannot_learn_from(demo_arrays):
