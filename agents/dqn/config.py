@@ -138,7 +138,12 @@ class TrainConfig:
     # --- step 2 budget (the first limit reached ends training; 0 = no limit)
     train_episodes: int = _f(9000, "step 2 episodes (paper: 9000); 0 = no limit")
     train_env_steps: int = _f(0, "step 2 env steps; 0 = no limit")
-    time_limit_min: float = _f(0.0, "wall-clock limit of the whole run [min], both steps; 0 = none")
+    time_limit_min: float = _f(
+        0.0,
+        "wall-clock limit of the whole run [min], every step and the final held-out evaluation"
+        " (step 2 stops as long before as the last evaluation took, and skips one that would"
+        " leave no room for the final one); 0 = none",
+    )
     # --- step 2 exploration and replay
     learning_starts: int = _f(5000, "observation frames before step 2 updates (paper: 5000)")
     epsilon_start: float = _f(0.2, "ε during observation and at the start of annealing (0.2)")

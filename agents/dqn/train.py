@@ -712,6 +712,7 @@ def train(
 
     eval_env = None
     eval_seeds = episode_seeds(EVAL_SEED_ROOT + cfg.seed, cfg.eval_episodes)
+    last_eval_s = [0.0]  # how long the last held-out evaluation took [s]
 
     def keep_snapshot(entry: dict[str, Any]) -> None:
         """Keep the evaluated network if it is among the ``ensemble_size`` best so far."""
@@ -785,6 +786,7 @@ def train(
             "total_force_n": force,
             "force_multiplier": counters.get("force_multiplier", 0.0),
         })  # fmt: skip
+        last_eval_s[0] = time.perf_counter() - t0
         timer.add("evaluate", t0)
 
     def save() -> None:
@@ -891,6 +893,7 @@ def train(
     if estimator is not None:
         assert demo_data is not None
         t0 = time.perf_counter()
+        demo_moments = None  # the demonstrations' frame moments, if step 0 ran here
         if ckpt is not None and "estimator" in ckpt:
             try:
                 estimator.load_state_dict(ckpt["estimator"])
@@ -913,6 +916,7 @@ def train(
                 log=say,
             )
             estimator.load_state_dict(fit.estimator.state_dict())
+            demo_moments = fit.moments
             report = {"updates": fit.updates, "seconds": round(fit.seconds, 1), **fit.validation}
             atomic_write_text(out / "estimator.json", json.dumps(report, indent=2) + "\n")
             v = fit.validation
@@ -928,6 +932,7 @@ def train(
                 demo_data["frames"],
                 demo_data["episode_start"],
                 turn_threshold_deg=cfg.turn_threshold_deg,
+                moments=demo_moments,
             )
             demo_buf = demo_buffer({**demo_data, "states": states}, "state")
         if visited is not None:  # estimator_tune_interval: step 2 goes on fitting it
@@ -1019,7 +1024,7 @@ def train(
                 cfg.train_env_steps and counters["env_steps"] >= cfg.train_env_steps
             ):
                 break
-            if wall() >= deadline:
+            if wall() + last_eval_s[0] >= deadline:  # the final evaluation within the limit
                 stopped_by_time = True
                 break
             t0 = time.perf_counter()
@@ -1072,6 +1077,7 @@ def train(
                     cfg.eval_interval_episodes
                     and counters["episodes"] % cfg.eval_interval_episodes == 0
                     and counters["env_steps"] > cfg.learning_starts
+                    and wall() + 2 * last_eval_s[0] < deadline  # room for it and the final one
                 ):
                     greedy_evaluation()
                 t0 = time.perf_counter()

@@ -67,6 +67,19 @@ def test_learns_to_rotate_far_better_than_random(tmp_path, expert_demos):
     assert trained["mean_return"] >= rand["mean_return"] + 20.0
 
 
+def test_the_time_limit_covers_the_final_evaluation(tmp_path, expert_demos):
+    """Step 2 stops as long before the limit as the last held-out evaluation took."""
+    cfg = tiny(train_env_steps=0, time_limit_min=0.5, eval_interval_episodes=1, eval_episodes=100)
+    result = train(cfg, tmp_path / "run", demos=expert_demos)
+    walls = [float(row["wall_s"]) for row in read_csv(tmp_path / "run" / "evaluations.csv")]
+    assert result.summary["stopped_by_time_limit"] and walls
+    if len(walls) < 3:  # step 1 and the first evaluations took most of the 30 s
+        pytest.skip("the machine was too loaded for three held-out evaluations in 30 s")
+    durations = np.diff(walls)  # an evaluation (100 episodes) and one training episode
+    assert np.median(durations) > 1.0  # long enough for an overrun to show
+    assert result.summary["counters"]["wall_s"] <= 30.0 + 0.5 * np.median(durations)
+
+
 def test_variants_use_demonstrations_only_where_asked(tmp_path, expert_demos):
     step1 = train(tiny(prior_step2=False, margin_weight=1.0), tmp_path / "s1", demos=expert_demos)
     rows = read_csv(tmp_path / "s1" / "losses.csv")
