@@ -47,15 +47,35 @@ from cellsim.fileio import atomic_path
 
 __all__ = [
     "CHECKPOINT_FORMAT",
+    "EDGE_AMBIGUITY_UM",
+    "FIELD_GUARDS",
+    "OBSERVED_GUARD_MARGIN_UM",
     "DQNPolicy",
     "build_network",
+    "edge_distances_um",
     "load_checkpoint",
     "load_policy",
+    "observed_edge_distances_um",
+    "observed_tip_um",
     "save_checkpoint",
 ]
 
 CHECKPOINT_FORMAT = "cellsim-dqn/1"
 """Format tag of DQN checkpoints."""
+
+FIELD_GUARDS: tuple[str, ...] = ("off", "env", "observed")
+"""Values of :class:`DQNPolicy`'s ``field_guard``."""
+
+OBSERVED_GUARD_MARGIN_UM = 2.0
+"""Default ``guard_margin_um`` of the ``"observed"`` guard of a pixel policy [µm]: the margin
+that absorbs the estimator's error on the tip's position (BENCHMARKS.md)."""
+
+EDGE_AMBIGUITY_UM = 15.0
+"""How much farther than the nearest edge, by the observed tip position, an edge may be and
+still be taken for the one ``edge_margin`` measures [µm] (:func:`observed_edge_distances_um`;
+above the estimator's largest position error near the edges)."""
+
+_TIP_X, _TIP_Y, _EDGE_MARGIN = 0, 1, 12  # their indices in cellsim.env.STATE_FIELDS
 
 _REQUIRED = ("format", "config", "env_spec", "network", "counters")
 
@@ -172,11 +192,19 @@ class DQNPolicy:
         Arguments the env must be made with besides ``obs_mode`` and ``stack``
         (``{"stroke_memory": True}`` for a network trained with it); ``cellsim evaluate``
         applies them (:func:`agents.evaluate.make_policy_env`).
-    field_guard : bool, default False
+    field_guard : {"off", "env", "observed"} or bool, default "off"
         Never choose a move that would take the pipette tip out of the field of view (the
         travel limits a manipulator's controller would set): such moves are masked before
-        the argmax (and the ε-greedy draw), reading the tip's position from the ``env`` given
-        to :meth:`act`. Off, the policy is the network alone, as the paper's agent.
+        the argmax (and the ε-greedy draw). ``"env"`` (or True) reads the tip's true position
+        from the ``env`` given to :meth:`act`, a diagnostic a real set-up does not have;
+        ``"observed"`` reads it from what the policy observes: the state vector's ``tip_x``,
+        ``tip_y`` and ``edge_margin``, or with ``estimator`` their estimates from the frames
+        (:func:`observed_edge_distances_um`). ``"off"`` (or False) is the network alone, as the
+        paper's agent.
+    guard_margin_um : float, optional
+        With ``field_guard``: the moves are masked that would take the tip within this distance
+        of the field of view's edge [µm], to absorb the error of an estimated position. Default
+        :data:`OBSERVED_GUARD_MARGIN_UM` for ``"observed"`` with ``estimator``, else 0.
     estimator : agents.dqn.estimator.StateEstimator, optional
         For a network trained with ``state_estimator``: the observations are stacks of frames,
         read into stacked state estimates (:class:`agents.dqn.estimator.EstimatedObservation`,
@@ -196,12 +224,27 @@ class DQNPolicy:
         epsilon: float = 0.0,
         obs_shape: tuple[int, ...] | None = None,
         env_options: Mapping[str, Any] | None = None,
-        field_guard: bool = False,
+        field_guard: str | bool = "off",
         estimator: nn.Module | None = None,
         turn_threshold_deg: float = 0.0,
+        guard_margin_um: float | None = None,
     ) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
+        guard = ("env" if field_guard else "off") if isinstance(field_guard, bool) else field_guard
+        if guard not in FIELD_GUARDS:
+            raise ValueError(f"field_guard = {field_guard!r} must be one of {FIELD_GUARDS}")
+        if guard == "observed" and obs_mode != "state" and estimator is None:
+            raise ValueError(
+                "field_guard='observed' needs a policy that observes the tip: a state-observation "
+                "network or one with a state estimator (the fast pixel preset)"
+            )
+        if guard_margin_um is None:
+            guard_margin_um = (
+                OBSERVED_GUARD_MARGIN_UM if guard == "observed" and estimator is not None else 0.0
+            )
+        if not 0.0 <= float(guard_margin_um) <= 50.0:
+            raise ValueError(f"guard_margin_um = {guard_margin_um!r} must be in [0, 50] µm")
         self.obs_shape = None if obs_shape is None else tuple(int(n) for n in obs_shape)
         self.net = net.eval()
         self.obs_mode = obs_mode
@@ -209,7 +252,9 @@ class DQNPolicy:
         self.name = name
         self.epsilon = float(epsilon)
         self.env_options = dict(env_options or {})
-        self.field_guard = bool(field_guard)
+        self.field_guard = guard
+        self.guard_margin_um = float(guard_margin_um)
+        self.last_input: np.ndarray | None = None  # the network's input at the latest call
         self._rng = np.random.default_rng(0)
         self._estimated = None
         if estimator is not None:
@@ -226,9 +271,12 @@ class DQNPolicy:
         if self._estimated is not None:
             self._estimated.reset()
 
-    @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Q-values ``(5,)`` of one observation (with ``estimator``: call once per step)."""
+        return self._q(self._observe(obs))
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        """The network's input: ``obs`` checked, and with ``estimator`` read into estimates."""
         obs = np.asarray(obs)
         if self.obs_shape is not None and obs.shape != self.obs_shape:
             raise CellsimError(
@@ -236,8 +284,11 @@ class DQNPolicy:
                 f"gives {obs.shape}: retrain it (state vectors have had 13 fields since "
                 "edge_margin was added) or evaluate it with the cellsim that trained it"
             )
-        if self._estimated is not None:
-            obs = self._estimated(obs)
+        self.last_input = obs if self._estimated is None else self._estimated(obs)
+        return self.last_input
+
+    @torch.no_grad()
+    def _q(self, obs: np.ndarray) -> np.ndarray:
         if self._numpy is not None:
             return self._numpy(obs)
         return self.net(torch.as_tensor(obs).unsqueeze(0))[0].numpy()
@@ -245,34 +296,97 @@ class DQNPolicy:
     def act(self, obs: np.ndarray, env: Any = None) -> int:
         """The action with the highest Q-value, or with probability ε a random one.
 
-        ``env`` (the unwrapped env) is needed with ``field_guard`` only.
+        ``env`` (the unwrapped env) is needed with ``field_guard="env"`` only.
         """
-        allowed = self._allowed(env) if self.field_guard else None
+        seen = self._observe(obs)
+        allowed = None
+        if self.field_guard == "env":
+            if env is None:
+                raise ValueError("field_guard needs the env: call act(obs, env.unwrapped)")
+            allowed = self._allowed(edge_distances_um(env.unwrapped.world.tip_um))
+        elif self.field_guard == "observed":
+            allowed = self._allowed(observed_edge_distances_um(seen))
         if self.epsilon > 0.0 and self._rng.random() < self.epsilon:
             if allowed is None:
                 return int(self._rng.integers(5))
             return int(self._rng.choice(np.flatnonzero(allowed)))
-        q = self.q_values(obs)
+        q = self._q(seen)
         if allowed is not None:
             q = np.where(allowed, q, -np.inf)
         return int(np.argmax(q))
 
-    @staticmethod
-    def _allowed(env: Any) -> np.ndarray:
-        """Mask of the moves that keep the tip in the field of view (``stay`` always does)."""
-        from cellsim.task import ACTION_DELTAS_UM, in_field_of_view
+    def _allowed(self, distances_um: tuple[float, float, float, float]) -> np.ndarray:
+        """Mask of the moves that keep the tip ``guard_margin_um`` inside the field of view.
 
-        if env is None:
-            raise ValueError("field_guard needs the env: call act(obs, env.unwrapped)")
-        x, y = env.unwrapped.world.tip_um
-        return np.array([in_field_of_view((x + dx, y + dy)) for dx, dy in ACTION_DELTAS_UM])
+        ``distances_um`` are the tip's distances to the left, right, bottom and top edges
+        (:func:`edge_distances_um`, :func:`observed_edge_distances_um`). ``stay`` is always
+        allowed, and so is every move away from an edge the tip is already within the margin
+        of.
+        """
+        from cellsim.task import ACTION_DELTAS_UM
+
+        m = self.guard_margin_um
+        left, right, bottom, top = distances_um
+        allowed = np.ones(len(ACTION_DELTAS_UM), dtype=bool)
+        for i, (dx, dy) in enumerate(ACTION_DELTAS_UM):
+            allowed[i] = not (
+                (dx < 0 and left + dx < m) or (dx > 0 and right - dx < m)
+                or (dy < 0 and bottom + dy < m) or (dy > 0 and top - dy < m)
+            )  # fmt: skip
+        return allowed
+
+
+def edge_distances_um(tip_um: tuple[float, float]) -> tuple[float, float, float, float]:
+    """Distances [µm] from a tip position to the field of view's left, right, bottom, top edges.
+
+    Negative outside the field of view (:data:`cellsim.task.FIELD_OF_VIEW_UM`).
+    """
+    from cellsim.task import FIELD_OF_VIEW_UM
+
+    x0, y0, x1, y1 = FIELD_OF_VIEW_UM
+    x, y = tip_um
+    return x - x0, x1 - x, y - y0, y1 - y
+
+
+def observed_tip_um(obs: np.ndarray) -> tuple[float, float]:
+    """The pipette tip's position [µm] in a state observation (the newest of a stack).
+
+    ``obs`` is a state vector (:data:`cellsim.env.STATE_FIELDS`, optionally followed by the
+    stroke memory) or a stack of them, as an estimator's observation; its ``tip_x`` and
+    ``tip_y`` are in units of 100 µm.
+    """
+    vector = np.asarray(obs, dtype=np.float64)
+    vector = vector[-1] if vector.ndim == 2 else vector
+    return float(vector[_TIP_X]) * 100.0, float(vector[_TIP_Y]) * 100.0
+
+
+def observed_edge_distances_um(obs: np.ndarray) -> tuple[float, float, float, float]:
+    """The tip's distances [µm] to the four edges (as :func:`edge_distances_um`) in an observation.
+
+    Two fields of the (newest) state vector say where the tip is: its position ``tip_x``,
+    ``tip_y``, and ``edge_margin``, its distance to the nearest edge (capped at 50 µm). An
+    estimator reads the second far better near the edges (BENCHMARKS.md, "Pixels, eighteenth
+    pass": the position's distance to the nearest edge is up to 12 µm too long there, the
+    margin's up to 3 µm), so the position only says which edge is near: every edge that the
+    position puts within :data:`EDGE_AMBIGUITY_UM` of the nearest gets the ``edge_margin``
+    distance, the others their distance from the position. For an exact state vector both
+    agree.
+    """
+    vector = np.asarray(obs, dtype=np.float64)
+    vector = vector[-1] if vector.ndim == 2 else vector
+    from_tip = edge_distances_um(observed_tip_um(vector))
+    margin = float(vector[_EDGE_MARGIN]) * 10.0
+    nearest = min(from_tip)
+    left, right, bottom, top = (margin if d <= nearest + EDGE_AMBIGUITY_UM else d for d in from_tip)
+    return left, right, bottom, top
 
 
 def load_policy(
     path_or_bytes: str | os.PathLike[str] | bytes,
     threads: int | None = 1,
     epsilon: float = 0.0,
-    field_guard: bool = False,
+    field_guard: str | bool = "off",
+    guard_margin_um: float | None = None,
 ) -> DQNPolicy:
     """Load the greedy policy of a DQN checkpoint.
 
@@ -288,8 +402,10 @@ def load_policy(
         See :class:`DQNPolicy`.
     epsilon : float, default 0.0
         ε-greedy evaluation (see :class:`DQNPolicy`); 0 is greedy.
-    field_guard : bool, default False
+    field_guard : {"off", "env", "observed"} or bool, default "off"
         Mask the moves that would leave the field of view (see :class:`DQNPolicy`).
+    guard_margin_um : float, optional
+        See :class:`DQNPolicy`.
 
     Returns
     -------
@@ -321,11 +437,16 @@ def load_policy(
     try:
         shape = tuple(int(n) for n in spec["obs_shape"])
         memory = bool(dict(spec.get("env_kwargs", {})).get("stroke_memory", False))
-        return DQNPolicy(
-            net, str(spec["obs_mode"]), int(spec["stack"]), name, threads, epsilon, shape,
-            env_options={"stroke_memory": True} if memory else {}, field_guard=field_guard,
-            estimator=estimator,
-            turn_threshold_deg=float(ckpt["config"].get("turn_threshold_deg", 0.0)),
-        )  # fmt: skip
+        obs_mode, stack = str(spec["obs_mode"]), int(spec["stack"])
+        turn_threshold_deg = float(ckpt["config"].get("turn_threshold_deg", 0.0))
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None
+    try:
+        return DQNPolicy(
+            net, obs_mode, stack, name, threads, epsilon, shape,
+            env_options={"stroke_memory": True} if memory else {}, field_guard=field_guard,
+            estimator=estimator, turn_threshold_deg=turn_threshold_deg,
+            guard_margin_um=guard_margin_um,
+        )  # fmt: skip
+    except ValueError as exc:  # a bad field_guard or guard_margin_um
+        raise CellsimError(str(exc)) from None

@@ -18,7 +18,8 @@ examples:
   cellsim evaluate --policy expert --episodes 1000 --seed 0
   cellsim evaluate --policy runs/paper/model.pt --episodes 200 --workers 2 --json
   cellsim evaluate --policy runs/fast/best.pt --episodes 300 --min-start-deg 110
-  cellsim evaluate --policy runs/fast/best.pt --episodes 1000 --seed 1 --field-guard"""
+  cellsim evaluate --policy runs/fast/best.pt --episodes 1000 --seed 1 --field-guard
+  cellsim evaluate --policy runs/pixels/best.pt --episodes 1000 --seed 1 --field-guard observed"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -45,10 +46,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         " (default: 0, every scene)",
     )  # fmt: skip
     p.add_argument(
-        "--field-guard", action="store_true",
+        "--field-guard", nargs="?", const="env", default=None, choices=("env", "observed"),
         help="DQN checkpoints: never choose a move that would take the tip out of the field of"
         " view (the travel limits a manipulator's controller would set; the paper's agent has"
-        " none, so the default is off)",
+        " none, so the default is off). 'env' (the default of a bare --field-guard) reads the"
+        " tip's true position from the simulator; 'observed' reads it from what the agent"
+        " observes, a pixel agent's estimate from its frames, as a real set-up would",
+    )  # fmt: skip
+    p.add_argument(
+        "--guard-margin-um", type=float, default=None, metavar="UM",
+        help="with --field-guard: also forbid moves that bring the tip within UM µm of the"
+        " edge (default: 2 for 'observed' on a pixel checkpoint, to absorb the estimate's"
+        " error; else 0)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument(
@@ -73,10 +82,14 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.min_start_deg < 180.0:
         raise CellsimError(f"--min-start-deg {args.min_start_deg}: must be in [0, 180) degrees")
     options = common.policy_options(args)
+    if args.guard_margin_um is not None and args.field_guard is None:
+        raise CellsimError("--guard-margin-um needs --field-guard")
     if args.field_guard:
         if not args.policy.endswith(".pt"):
             raise CellsimError("--field-guard only applies to a DQN checkpoint PATH.pt")
-        options["field_guard"] = True
+        options["field_guard"] = args.field_guard
+        if args.guard_margin_um is not None:
+            options["guard_margin_um"] = args.guard_margin_um
     env_kwargs = common.env_kwargs(args)
     if args.per_episode is not None:
         common.check_writable(args.per_episode, "--per-episode")
@@ -103,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         extra = {"min_start_deg": args.min_start_deg} if args.min_start_deg else {}
         if args.field_guard:
-            extra["field_guard"] = True
+            extra["field_guard"] = args.field_guard
+            extra["guard_margin_um"] = policy.guard_margin_um
         print(json.dumps({**summary, "policy": report.policy, "seed": args.seed, **extra}))
     else:
         print(format_table(report.policy, args.seed, summary))

@@ -71,6 +71,7 @@ def test_demos_writes_a_loadable_dataset(capsys, tmp_path):
         (["evaluate", "--policy", "noisy-expert", "--action-noise", "2"], "action_noise"),
         (["evaluate", "--min-start-deg", "180"], "--min-start-deg 180.0: must be in [0, 180)"),
         (["evaluate", "--policy", "expert", "--field-guard"], "only applies to a DQN checkpoint"),
+        (["evaluate", "--policy", "expert", "--guard-margin-um", "2"], "needs --field-guard"),
         (["demos", "--episodes", "0", "--out", "x.npz"], "--episodes 0"),
     ],
 )

@@ -76,7 +76,15 @@ def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     report = json.loads(res.stdout)
-    assert report["field_guard"] is True and report["out_of_sight_rate"] == 0.0
+    assert report["field_guard"] == "env" and report["out_of_sight_rate"] == 0.0
+    res = cellsim(
+        "evaluate", "--policy", str(out / "best.pt"), "--episodes", "3", "--seed", "2",
+        "--field-guard", "observed", "--guard-margin-um", "1", "--json",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    observed = json.loads(res.stdout)
+    assert (observed["field_guard"], observed["guard_margin_um"]) == ("observed", 1.0)
+    assert observed["out_of_sight_rate"] == 0.0
     gif = tmp_path / "agent.gif"
     res = cellsim(
         "record", "--policy", str(out / "best.pt"), "--out", str(gif), "--max-steps", "30"

@@ -150,7 +150,8 @@ class _Prefers(torch.nn.Module):
         return self.q.expand(x.shape[0], 5)
 
 
-def test_field_guard_never_leaves_the_field_of_view():
+@pytest.mark.parametrize("guard", [True, "observed"])
+def test_field_guard_never_leaves_the_field_of_view(guard):
     import cellsim
     from agents.dqn.checkpoint import DQNPolicy
     from cellsim.task import FIELD_OF_VIEW_UM
@@ -159,7 +160,10 @@ def test_field_guard_never_leaves_the_field_of_view():
     env = cellsim.make_env(obs_mode="state", stack=1)
     obs, _ = env.reset(seed=0, options={"pipette_tip_um": (x1 - 3.0, 0.0)})
     free = DQNPolicy(_Prefers(4), "state", 1, threads=None)  # always "right"
-    guarded = DQNPolicy(_Prefers(4), "state", 1, threads=None, field_guard=True)
+    guarded = DQNPolicy(_Prefers(4), "state", 1, threads=None, field_guard=guard)
+    # a state policy observes its tip exactly: the observed guard needs no margin
+    assert guarded.field_guard == ("env" if guard is True else guard)
+    assert guarded.guard_margin_um == 0.0
     for _ in range(3):
         assert guarded.act(obs, env.unwrapped) == free.act(obs) == 4  # inside: the network's
         obs, *_ = env.step(4)
@@ -173,5 +177,100 @@ def test_field_guard_never_leaves_the_field_of_view():
         assert not info["out_of_sight"]
         if terminated:
             break
-    with pytest.raises(ValueError, match="field_guard needs the env"):
-        guarded.act(obs)
+    if guard is True:
+        with pytest.raises(ValueError, match="field_guard needs the env"):
+            guarded.act(obs)
+    else:  # reads the tip from the observation alone
+        assert guarded.act(obs) != 4
+
+
+def test_guard_margin_keeps_the_tip_that_far_from_every_edge():
+    from agents.dqn.checkpoint import DQNPolicy, edge_distances_um
+    from cellsim.task import ACTION_NAMES, FIELD_OF_VIEW_UM
+
+    x0, y0, x1, y1 = FIELD_OF_VIEW_UM
+    policy = DQNPolicy(_Prefers(0), "state", 1, threads=None, field_guard="env",
+                       guard_margin_um=3.0)  # fmt: skip
+
+    def allowed(x, y):
+        return {
+            n
+            for n, ok in zip(ACTION_NAMES, policy._allowed(edge_distances_um((x, y))), strict=True)
+            if ok
+        }
+
+    every = set(ACTION_NAMES)
+    assert allowed(0.0, 0.0) == every
+    assert allowed(x1 - 4.0, 0.0) == every  # lands exactly on the margin
+    assert allowed(x1 - 3.5, 0.0) == every - {"right"}
+    assert allowed(x0 + 3.5, y1 - 3.5) == every - {"left", "up"}
+    assert allowed(x1 - 1.0, y0 + 1.0) == every - {"right", "down"}  # inside it: back out only
+    assert allowed(x1 + 2.0, 0.0) == every - {"right"}  # an estimate past the edge: back in
+
+
+def test_observed_edge_distances_take_the_margin_field_for_the_edges_near_the_tip():
+    from agents.dqn.checkpoint import EDGE_AMBIGUITY_UM, edge_distances_um
+    from agents.dqn.checkpoint import observed_edge_distances_um as observed
+    from cellsim.task import FIELD_OF_VIEW_UM
+
+    names = [f[0] for f in STATE_FIELDS]
+    assert names.index("tip_x") == 0 and names.index("tip_y") == 1
+    edge = names.index("edge_margin")
+    x0, y0, x1, y1 = FIELD_OF_VIEW_UM
+
+    def vector(x, y, margin_um):
+        v = np.zeros(len(STATE_FIELDS), np.float32)
+        v[0], v[1], v[edge] = x / 100.0, y / 100.0, margin_um / 10.0
+        return v
+
+    # exact state vectors: the same as the true distances
+    assert observed(vector(x1 - 4.0, 20.0, 4.0)) == pytest.approx(
+        edge_distances_um((x1 - 4.0, 20.0)), abs=1e-4
+    )
+    # the position says 12 µm from the right edge, the margin 1.5 µm: the margin wins there
+    left, right, bottom, top = observed(vector(x1 - 12.0, 20.0, 1.5))
+    assert right == pytest.approx(1.5)
+    assert (left, bottom, top) == pytest.approx((x1 - 12.0 - x0, 20.0 - y0, y1 - 20.0), abs=1e-3)
+    # near a corner both edges the position puts near get the margin's distance
+    d = observed(vector(x0 + 5.0, y1 - 5.0 - EDGE_AMBIGUITY_UM / 2, 3.0))
+    assert (d[0], d[3]) == pytest.approx((3.0, 3.0)) and d[1] > 300 and d[2] > 300
+    # a stack: the newest vector counts
+    stack = np.stack([vector(0.0, 0.0, 50.0), vector(x1 - 1.0, 0.0, 1.0)])
+    assert observed(stack)[1] == pytest.approx(1.0)
+
+
+def test_observed_guard_reads_the_newest_estimate_of_a_pixel_policy():
+    from agents.dqn.checkpoint import OBSERVED_GUARD_MARGIN_UM, DQNPolicy, observed_tip_um
+    from agents.dqn.estimator import OBS_FIELDS, StateEstimator
+    from cellsim.task import FIELD_OF_VIEW_UM
+
+    assert list(OBS_FIELDS[: len(STATE_FIELDS)]) == [f[0] for f in STATE_FIELDS]
+    x1 = FIELD_OF_VIEW_UM[2]
+    edge = OBS_FIELDS.index("edge_margin")
+    stack = np.zeros((4, len(OBS_FIELDS)), np.float32)
+    stack[:, 0], stack[:, edge] = 0.5, 5.0
+    stack[-1, :2] = ((x1 - 1.5) / 100.0, 0.2)  # the newest estimate: 1.5 µm from the edge
+    stack[-1, edge] = 0.15
+    assert observed_tip_um(stack) == pytest.approx((x1 - 1.5, 20.0), abs=1e-4)
+    assert observed_tip_um(stack[0]) == pytest.approx((50.0, 0.0))
+    policy = DQNPolicy(_Prefers(4), "pixels", 4, threads=None, field_guard="observed",
+                       estimator=StateEstimator(4))  # fmt: skip
+    assert policy.guard_margin_um == OBSERVED_GUARD_MARGIN_UM > 1.5
+    policy._estimated = lambda frames: stack  # what the estimator reads from these frames
+    frames = np.zeros((4, 80, 80), np.uint8)
+    assert policy.act(frames) != 4  # right would end within the margin
+    assert policy.last_input is stack
+    stack[-1, 0], stack[-1, edge] = 0.0, 5.0
+    assert policy.act(frames) == 4  # in the middle the network's own choice
+
+
+def test_bad_field_guards_are_refused_in_one_line(tmp_path):
+    from agents.dqn.checkpoint import DQNPolicy
+
+    with pytest.raises(ValueError, match="must be one of"):
+        DQNPolicy(_Prefers(0), "state", 1, threads=None, field_guard="sometimes")
+    with pytest.raises(ValueError, match="needs a policy that observes the tip"):
+        DQNPolicy(_Prefers(0), "pixels", 4, threads=None, field_guard="observed")
+    _save(tmp_path / "model.pt")
+    with pytest.raises(CellsimError, match=r"guard_margin_um = -1\.0 must be in \[0, 50\]"):
+        load_policy(tmp_path / "model.pt", field_guard="env", guard_margin_um=-1.0)
