@@ -369,8 +369,9 @@ def observed_edge_distances_um(obs: np.ndarray) -> tuple[float, float, float, fl
     pass": the position's distance to the nearest edge is up to 12 µm too long there, the
     margin's up to 3 µm), so the position only says which edge is near: every edge that the
     position puts within :data:`EDGE_AMBIGUITY_UM` of the nearest gets the ``edge_margin``
-    distance, the others their distance from the position. For an exact state vector both
-    agree.
+    distance, the others their distance from the position. For an exact state vector the
+    nearest edge's distance is exact; near a corner the farther edge gets the nearer one's
+    distance, which only masks more.
     """
     vector = np.asarray(obs, dtype=np.float64)
     vector = vector[-1] if vector.ndim == 2 else vector
