@@ -348,6 +348,12 @@ def edge_distances_um(tip_um: tuple[float, float]) -> tuple[float, float, float,
     return x - x0, x1 - x, y - y0, y1 - y
 
 
+def _newest_vector(obs: np.ndarray) -> np.ndarray:
+    """The newest state vector of an observation: the last row of a stack, or the vector."""
+    vector = np.asarray(obs, dtype=np.float64)
+    return vector[-1] if vector.ndim == 2 else vector
+
+
 def observed_tip_um(obs: np.ndarray) -> tuple[float, float]:
     """The pipette tip's position [µm] in a state observation (the newest of a stack).
 
@@ -355,8 +361,7 @@ def observed_tip_um(obs: np.ndarray) -> tuple[float, float]:
     stroke memory) or a stack of them, as an estimator's observation; its ``tip_x`` and
     ``tip_y`` are in units of 100 µm.
     """
-    vector = np.asarray(obs, dtype=np.float64)
-    vector = vector[-1] if vector.ndim == 2 else vector
+    vector = _newest_vector(obs)
     return float(vector[_TIP_X]) * 100.0, float(vector[_TIP_Y]) * 100.0
 
 
@@ -373,8 +378,7 @@ def observed_edge_distances_um(obs: np.ndarray) -> tuple[float, float, float, fl
     nearest edge's distance is exact; near a corner the farther edge gets the nearer one's
     distance, which only masks more.
     """
-    vector = np.asarray(obs, dtype=np.float64)
-    vector = vector[-1] if vector.ndim == 2 else vector
+    vector = _newest_vector(obs)
     from_tip = edge_distances_um(observed_tip_um(vector))
     margin = float(vector[_EDGE_MARGIN]) * 10.0
     nearest = min(from_tip)
