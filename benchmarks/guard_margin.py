@@ -5,12 +5,16 @@ that would bring the tip within ``guard_margin_um`` of an edge by the agent's ow
 where the tip is. A move leaves the field only where that reading puts the tip farther from the
 edge than it is by more than the margin. This plays a ``--obs pixels`` checkpoint (the network
 alone, unless ``--guard`` is given) on the scenes of ``cellsim evaluate --seed S`` and, at every
-step, compares with the truth three readings of the tip's distance to its nearest edge:
+step, compares with the truth four readings of the tip's distance to its nearest edge:
 
 * ``tip``: from the estimated tip position ``tip_x``, ``tip_y``;
 * ``edge_margin``: the estimator's own ``edge_margin`` field (capped at 50 µm);
-* ``guard``: what the guard uses (:func:`agents.dqn.checkpoint.observed_edge_distances_um`:
-  ``edge_margin`` for every edge the position puts near the nearest).
+* ``estimates``: the eighteenth pass's guard on the estimates
+  (:func:`agents.dqn.checkpoint.observed_edge_distances_um`: ``edge_margin`` for every edge the
+  position puts near the nearest);
+* ``frame``: the tip read from the newest frame by the pipette's shape
+  (:class:`agents.dqn.tip_reader.TipReader`), what the guard uses now (``estimates`` where the
+  frame cannot be read).
 
 For each it reports quantiles of (read − true) distance [µm] over the steps whose true tip is
 within 10 µm of an edge (``near_edge``, where the guard acts) and within 40 µm; a positive value
@@ -18,7 +22,7 @@ is an error the margin has to absorb. ``abs_err_um`` is the position's error (Eu
 ``success`` and ``out_of_sight`` count how the episodes ended.
 
 Run: ``.venv/bin/python benchmarks/guard_margin.py PIXEL_RUN/best.pt --episodes 300 --seed 1``
-(BENCHMARKS.md, "Pixels, eighteenth pass"). Prints one JSON line.
+(BENCHMARKS.md, "Pixels, eighteenth pass" and "nineteenth pass"). Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from agents.dqn.checkpoint import (
     observed_edge_distances_um,
     observed_tip_um,
 )
+from agents.dqn.tip_reader import TipReader
 from agents.evaluate import episode_seeds, make_policy_env, policy_rng
 from cellsim.env import STATE_FIELDS
 
@@ -73,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
 
     policy = load_policy(args.policy, field_guard=args.guard, guard_margin_um=args.margin_um)
     env = make_policy_env(policy)
-    readings = ("tip", "edge_margin", "guard")
+    readings = ("tip", "edge_margin", "estimates", "frame")
+    reader = TipReader()
     over: dict[str, dict[str, list[float]]] = {
         r: {"near_edge": [], "within_40um": []} for r in readings
     }
@@ -90,10 +96,13 @@ def main(argv: list[str] | None = None) -> int:
             if true[k] < WITHIN_UM:
                 seen = policy.last_input
                 ex, ey = observed_tip_um(seen)
+                from_frame = reader.read(obs)
+                estimates = observed_edge_distances_um(seen)
                 read = {
                     "tip": min(edge_distances_um((ex, ey))),
                     "edge_margin": float(np.asarray(seen)[-1][_EDGE]) * 10.0,
-                    "guard": observed_edge_distances_um(seen)[k],
+                    "estimates": estimates[k],
+                    "frame": (estimates if from_frame is None else from_frame.distances_um)[k],
                 }
                 keys = ("near_edge", "within_40um") if true[k] < NEAR_EDGE_UM else ("within_40um",)
                 for key in keys:

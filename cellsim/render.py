@@ -165,23 +165,68 @@ class FrameRenderer:
         ×4 supersampled scene, which are then area-averaged into the frame, so a 1 µm move (a
         quarter pixel) always changes the grey level along its edges.
         """
-        ty = world.tip_um[1]
         d = world.params.pipettes.injection_outer_diameter_um
+        drawn = self._fill_pipette(hi, world.pipette_vertices_um(), world.tip_um[1], d)
+        if drawn is not None:
+            img[drawn[0] : drawn[0] + len(drawn[1])] = drawn[1]
+
+    def _fill_pipette(
+        self,
+        hi: np.ndarray | None,
+        vertices_um: list[tuple[float, float]],
+        tip_y_um: float,
+        diameter_um: float,
+    ) -> tuple[int, np.ndarray] | None:
+        """The frame's rows the pipette spans, with it filled over ``hi`` (None: background)."""
         k = self._px_per_um
-        r0 = max(math.floor((self._y1 - (ty + d)) * k), 0)
-        r1 = min(math.ceil((self._y1 - ty) * k), self.size_px)
+        r0 = max(math.floor((self._y1 - (tip_y_um + diameter_um)) * k), 0)
+        r1 = min(math.ceil((self._y1 - tip_y_um) * k), self.size_px)
         if r1 <= r0:
-            return
+            return None
         s = SUPERSAMPLE
         ks = k * s * _SCALE
         ox = -self._x0 * k * s * _SCALE - 0.5 * _SCALE
         oy = (self._y1 * k - r0) * s * _SCALE - 0.5 * _SCALE
-        pts = [(round(x * ks + ox), round(oy - y * ks)) for x, y in world.pipette_vertices_um()]
-        band = hi[r0 * s : r1 * s].copy()
+        pts = [(round(x * ks + ox), round(oy - y * ks)) for x, y in vertices_um]
+        if hi is None:
+            band = np.zeros(((r1 - r0) * s, self.size_px * s), dtype=np.uint8)
+        else:
+            band = hi[r0 * s : r1 * s].copy()
         cv2.fillPoly(
             band, [np.array(pts, dtype=np.int32)], GREY_LEVELS["injection"], cv2.LINE_8, _SHIFT
         )
-        img[r0:r1] = cv2.resize(band, (self.size_px, r1 - r0), interpolation=cv2.INTER_AREA)
+        return r0, cv2.resize(band, (self.size_px, r1 - r0), interpolation=cv2.INTER_AREA)
+
+    def pipette_template(
+        self,
+        tip_um: tuple[float, float],
+        outline_um: tuple[tuple[float, float], ...],
+        diameter_um: float,
+    ) -> tuple[int, np.ndarray] | None:
+        """The injection pipette alone, drawn exactly as :meth:`abstract_frame` draws it.
+
+        A template for reading the tip's position back from a frame
+        (:class:`agents.dqn.tip_reader.TipReader`).
+
+        Parameters
+        ----------
+        tip_um : tuple of float
+            Where the tip is [µm, world frame].
+        outline_um : tuple of (float, float)
+            The pipette's outline relative to its tip
+            (:func:`cellsim.world.injection_pipette_outline_um`).
+        diameter_um : float
+            Its outer diameter [µm] (the rows it spans above the tip).
+
+        Returns
+        -------
+        tuple of (int, ndarray) or None
+            The first row the pipette spans and those rows of the frame (uint8, the pipette's
+            grey level on a black background); None if it spans no row of the frame.
+        """
+        tx, ty = tip_um
+        vertices = [(tx + x, ty + y) for x, y in outline_um]
+        return self._fill_pipette(None, vertices, ty, diameter_um)
 
     def abstract_frame(self, world: World) -> np.ndarray:
         """The agent's abstract frame of Fig. 3(q).

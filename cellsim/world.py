@@ -44,9 +44,9 @@ from typing import Any, NamedTuple
 import pymunk
 
 from cellsim import mechanics
-from cellsim.params import SimParams
+from cellsim.params import PipetteParams, SimParams
 
-__all__ = ["ELLIPSE_VERTICES", "MoveResult", "World", "WorldState"]
+__all__ = ["ELLIPSE_VERTICES", "MoveResult", "World", "WorldState", "injection_pipette_outline_um"]
 
 ELLIPSE_VERTICES = 64
 """Vertices of the polygon that approximates the cell ellipse (area within 0.2 %)."""
@@ -66,6 +66,20 @@ UM_TO_M = 1e-6
 
 _CAT_CELL, _CAT_POLAR, _CAT_HOLDING, _CAT_PIPETTE = 1, 2, 4, 8
 _TYPE_CELL, _TYPE_HOLDING, _TYPE_PIPETTE = 1, 2, 3
+
+
+def injection_pipette_outline_um(
+    pipettes: PipetteParams,
+) -> tuple[tuple[float, float], ...]:
+    """The injection pipette's outline relative to its tip [µm]: a bevelled rod, tip first.
+
+    The tip is the lower left corner; the rod, ``injection_outer_diameter_um`` thick, runs
+    :data:`PIPETTE_LENGTH_UM` along +x, and its upper edge starts ``d / tan 2λ`` further on
+    (the bevel of the full apex angle 2λ, ``half_apex_deg``). Counter-clockwise.
+    """
+    d = pipettes.injection_outer_diameter_um
+    bevel = d / math.tan(2.0 * pipettes.half_apex_rad)
+    return ((0.0, 0.0), (PIPETTE_LENGTH_UM, 0.0), (PIPETTE_LENGTH_UM, d), (bevel, d))
 
 
 class MoveResult(NamedTuple):
@@ -158,7 +172,7 @@ class World:
 
     Examples
     --------
-    >>> from cellsim.params import SimParams
+    >>> from cellsim.params import PipetteParams, SimParams
     >>> w = World(SimParams(), polar_angle_rad=math.pi / 2, tip_um=(150.0, 0.0))
     >>> r = w.move(-1.0, 0.0)
     >>> r.tip_um, r.in_contact
@@ -281,15 +295,7 @@ class World:
         self._cell_body, self._cell_shape, self._polar_shape = body, shape, polar
 
     def _add_injection_pipette(self, state: WorldState) -> None:
-        pp = state.params.pipettes
-        d = pp.injection_outer_diameter_um
-        bevel = d / math.tan(2.0 * pp.half_apex_rad)
-        self._pipette_local_um = (
-            (0.0, 0.0),
-            (PIPETTE_LENGTH_UM, 0.0),
-            (PIPETTE_LENGTH_UM, d),
-            (bevel, d),
-        )
+        self._pipette_local_um = injection_pipette_outline_um(state.params.pipettes)
         body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         body.position = state.tip_um
         shape = pymunk.Poly(body, self._pipette_local_um)

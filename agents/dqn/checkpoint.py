@@ -66,9 +66,10 @@ CHECKPOINT_FORMAT = "cellsim-dqn/1"
 FIELD_GUARDS: tuple[str, ...] = ("off", "env", "observed")
 """Values of :class:`DQNPolicy`'s ``field_guard``."""
 
-OBSERVED_GUARD_MARGIN_UM = 2.0
+OBSERVED_GUARD_MARGIN_UM = 1.5
 """Default ``guard_margin_um`` of the ``"observed"`` guard of a pixel policy [µm]: the margin
-that absorbs the estimator's error on the tip's position (BENCHMARKS.md)."""
+that absorbs the error of the tip read from the frame (:class:`agents.dqn.tip_reader.TipReader`:
+within 1 µm near the edges but in the corners; BENCHMARKS.md, "Pixels, nineteenth pass")."""
 
 EDGE_AMBIGUITY_UM = 15.0
 """How much farther than the nearest edge, by the observed tip position, an edge may be and
@@ -198,13 +199,22 @@ class DQNPolicy:
         the argmax (and the ε-greedy draw). ``"env"`` (or True) reads the tip's true position
         from the ``env`` given to :meth:`act`, a diagnostic a real set-up does not have;
         ``"observed"`` reads it from what the policy observes: the state vector's ``tip_x``,
-        ``tip_y`` and ``edge_margin``, or with ``estimator`` their estimates from the frames
-        (:func:`observed_edge_distances_um`). ``"off"`` (or False) is the network alone, as the
-        paper's agent.
+        ``tip_y`` and ``edge_margin`` (:func:`observed_edge_distances_um`), or with
+        ``estimator`` the newest frame, matched against the injection pipette's known shape
+        (:class:`agents.dqn.tip_reader.TipReader`, within about 0.5 µm near the edges; the
+        estimates where the frame cannot be read). ``"off"`` (or False) is the network alone,
+        as the paper's agent.
     guard_margin_um : float, optional
         With ``field_guard``: the moves are masked that would take the tip within this distance
         of the field of view's edge [µm], to absorb the error of an estimated position. Default
         :data:`OBSERVED_GUARD_MARGIN_UM` for ``"observed"`` with ``estimator``, else 0.
+    read_tip : bool, default False
+        With ``estimator``: near the edges, the tip's position and ``edge_margin`` in the
+        network's input are read from the frame by the pipette's shape (the run's
+        ``tip_reader``; :func:`agents.dqn.estimator.with_tip_reading`).
+    pipettes : cellsim.params.PipetteParams, optional
+        With ``estimator``: the pipettes whose shape the frames are read with (default: the
+        nominal ones; :func:`load_policy` takes those of the checkpoint's env).
     estimator : agents.dqn.estimator.StateEstimator, optional
         For a network trained with ``state_estimator``: the observations are stacks of frames,
         read into stacked state estimates (:class:`agents.dqn.estimator.EstimatedObservation`,
@@ -228,6 +238,8 @@ class DQNPolicy:
         estimator: nn.Module | None = None,
         turn_threshold_deg: float = 0.0,
         guard_margin_um: float | None = None,
+        read_tip: bool = False,
+        pipettes: Any = None,
     ) -> None:
         if not 0.0 <= float(epsilon) <= 1.0:
             raise ValueError(f"epsilon = {epsilon!r} must be in [0, 1]")
@@ -257,10 +269,17 @@ class DQNPolicy:
         self.last_input: np.ndarray | None = None  # the network's input at the latest call
         self._rng = np.random.default_rng(0)
         self._estimated = None
+        self._tip_reader = None
+        if estimator is not None and (read_tip or guard == "observed"):
+            from agents.dqn.tip_reader import TipReader
+
+            self._tip_reader = TipReader(pipettes)  # one reader: each frame is read once
         if estimator is not None:
             from agents.dqn.estimator import EstimatedObservation
 
-            self._estimated = EstimatedObservation(estimator, self.stack, turn_threshold_deg)
+            self._estimated = EstimatedObservation(
+                estimator, self.stack, turn_threshold_deg, self._tip_reader if read_tip else None
+            )
         self._numpy = numpy_forward(self.net)  # the MLPs: ≈ 4× faster one observation at a time
         if threads is not None:
             torch.set_num_threads(int(threads))
@@ -305,7 +324,10 @@ class DQNPolicy:
                 raise ValueError("field_guard needs the env: call act(obs, env.unwrapped)")
             allowed = self._allowed(edge_distances_um(env.unwrapped.world.tip_um))
         elif self.field_guard == "observed":
-            allowed = self._allowed(observed_edge_distances_um(seen))
+            read = None if self._tip_reader is None else self._tip_reader.read(obs)
+            allowed = self._allowed(
+                observed_edge_distances_um(seen) if read is None else read.distances_um
+            )
         if self.epsilon > 0.0 and self._rng.random() < self.epsilon:
             if allowed is None:
                 return int(self._rng.integers(5))
@@ -444,14 +466,21 @@ def load_policy(
         memory = bool(dict(spec.get("env_kwargs", {})).get("stroke_memory", False))
         obs_mode, stack = str(spec["obs_mode"]), int(spec["stack"])
         turn_threshold_deg = float(ckpt["config"].get("turn_threshold_deg", 0.0))
+        read_tip = bool(ckpt["config"].get("tip_reader", False))
+        env_kwargs = dict(spec.get("env_kwargs", {}))
     except (KeyError, TypeError, ValueError) as exc:
         raise CellsimError(f"checkpoint env_spec is incomplete: {exc}") from None
+    pipettes = None
+    if estimator is not None:
+        from agents.dqn.tip_reader import pipettes_of
+
+        pipettes = pipettes_of(env_kwargs)
     try:
         return DQNPolicy(
             net, obs_mode, stack, name, threads, epsilon, shape,
             env_options={"stroke_memory": True} if memory else {}, field_guard=field_guard,
             estimator=estimator, turn_threshold_deg=turn_threshold_deg,
-            guard_margin_um=guard_margin_um,
+            guard_margin_um=guard_margin_um, read_tip=read_tip, pipettes=pipettes,
         )  # fmt: skip
     except ValueError as exc:  # a bad field_guard or guard_margin_um
         raise CellsimError(str(exc)) from None

@@ -118,6 +118,12 @@ class TrainConfig:
         " polar body's direction about the cell's centre, read from the last two frames'"
         " moments, changed by more than this [deg]; 0 = the estimator's learned classifier",
     )
+    tip_reader: bool = _f(
+        False,
+        "state_estimator: within 12 µm of the field of view's edges, the tip's position and"
+        " edge_margin are read from the newest frame by matching the injection pipette's known"
+        " shape (agents.dqn.tip_reader, within about 0.5 µm) instead of the estimator's",
+    )
     # --- environment
     randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
     max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
@@ -272,6 +278,7 @@ class TrainConfig:
             )
         else:
             need(self.network != "mlp", "network", "obs_mode = 'pixels' needs paper|nature|small")
+        need(not self.tip_reader or self.state_estimator, "tip_reader", "needs state_estimator")
         if not self.state_estimator:
             need(
                 self.estimator_tune_interval == 0,

@@ -41,6 +41,7 @@ from torch import nn
 from cellsim.env import MEMORY_FIELDS, STATE_FIELDS
 from cellsim.errors import CellsimError
 from cellsim.render import FRAME_SIZE_PX, GREY_LEVELS
+from cellsim.task import EDGE_MARGIN_CAP_UM
 
 __all__ = [
     "ESTIMATED_FIELDS",
@@ -56,6 +57,7 @@ __all__ = [
     "fit_estimator",
     "frame_moments",
     "turn_labels",
+    "with_tip_reading",
 ]
 
 ESTIMATED_FIELDS: tuple[str, ...] = (*(f[0] for f in STATE_FIELDS), "turned")
@@ -68,6 +70,8 @@ stroke memory, in the order of ``CellRotationEnv(obs_mode="state", stroke_memory
 
 _N_STATE = len(STATE_FIELDS)
 _IN_CONTACT = ESTIMATED_FIELDS.index("in_contact")
+_TIP_X, _TIP_Y = ESTIMATED_FIELDS.index("tip_x"), ESTIMATED_FIELDS.index("tip_y")
+_EDGE_MARGIN = ESTIMATED_FIELDS.index("edge_margin")
 _INDENT = ESTIMATED_FIELDS.index("indentation")
 _NORMAL = (ESTIMATED_FIELDS.index("normal_cos"), ESTIMATED_FIELDS.index("normal_sin"))
 _LEVELS = tuple(sorted(v / 255.0 for v in GREY_LEVELS.values()))
@@ -416,6 +420,7 @@ def estimated_states(
     batch_size: int = 512,
     turn_threshold_deg: float = 0.0,
     moments: torch.Tensor | None = None,
+    tip_reader: Any = None,
 ) -> np.ndarray:
     """The observation vectors an agent with ``estimator`` had at every frame of recorded episodes.
 
@@ -435,6 +440,9 @@ def estimated_states(
     moments : torch.Tensor, optional
         ``(F, 30)`` :func:`frame_moments` of ``frames``, if already known
         (:attr:`EstimatorFit.moments`); the same estimates, without computing them again.
+    tip_reader : agents.dqn.tip_reader.TipReader, optional
+        Read the tip from each frame by the pipette's shape, as :class:`EstimatedObservation`
+        does with one (:func:`with_tip_reading`).
 
     Returns
     -------
@@ -444,6 +452,9 @@ def estimated_states(
     starts = np.asarray(episode_start, dtype=np.int64)
     stacks = _stack_indices(starts, len(frames), estimator.stack)
     est = _estimate_stacks(estimator, frames, stacks, batch_size, turn_threshold_deg, moments)
+    if tip_reader is not None:
+        for i in range(len(frames)):
+            est[i] = with_tip_reading(est[i], tip_reader.read(frames[i]))
     out = np.zeros((len(frames), len(OBS_FIELDS)), dtype=np.float32)
     is_start = np.zeros(len(frames), dtype=bool)
     is_start[starts] = True
@@ -452,6 +463,34 @@ def estimated_states(
         if is_start[i]:
             tracker.reset()
         out[i] = tracker.update(est[i])
+    return out
+
+
+def with_tip_reading(estimate: np.ndarray, reading: Any) -> np.ndarray:
+    """An estimate with the tip's position and ``edge_margin`` read from the frame instead.
+
+    Where :class:`agents.dqn.tip_reader.TipReader` found the tip (within 12 µm of an edge,
+    ``reading.tip_um`` given), its position (within about 0.5 µm) replaces the estimator's
+    ``tip_x``, ``tip_y`` and ``edge_margin``, which near the edges are several µm off
+    (BENCHMARKS.md, "Pixels, eighteenth pass"); elsewhere ``estimate`` is returned unchanged.
+
+    Parameters
+    ----------
+    estimate : numpy.ndarray
+        ``(14,)`` :meth:`StateEstimator.estimate` of one stack.
+    reading : agents.dqn.tip_reader.TipReading or None
+        The reader's reading of the stack's newest frame.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(14,)``, a copy where changed.
+    """
+    if reading is None or reading.tip_um is None:
+        return estimate
+    out = np.array(estimate, dtype=np.float32, copy=True)
+    out[_TIP_X], out[_TIP_Y] = reading.tip_um[0] / 100.0, reading.tip_um[1] / 100.0
+    out[_EDGE_MARGIN] = min(max(min(reading.distances_um), 0.0), EDGE_MARGIN_CAP_UM) / 10.0
     return out
 
 
@@ -468,6 +507,9 @@ class EstimatedObservation:
     turn_threshold_deg : float, default 0.0
         Whether a move turned the cell, for the stroke memory: 0 = the estimator's classifier,
         > 0 = the moments' reading of the turn above this (:meth:`StateEstimator.estimate`).
+    tip_reader : agents.dqn.tip_reader.TipReader, optional
+        Near the edges, take the tip's position and ``edge_margin`` from the newest frame read by
+        the pipette's shape (:func:`with_tip_reading`); None = the estimator's alone.
 
     Notes
     -----
@@ -478,11 +520,16 @@ class EstimatedObservation:
     """
 
     def __init__(
-        self, estimator: StateEstimator, stack: int, turn_threshold_deg: float = 0.0
+        self,
+        estimator: StateEstimator,
+        stack: int,
+        turn_threshold_deg: float = 0.0,
+        tip_reader: Any = None,
     ) -> None:
         self.estimator = estimator.eval()
         self.stack = int(stack)
         self.turn_threshold_deg = float(turn_threshold_deg)
+        self.tip_reader = tip_reader
         self.tracker = StrokeTracker()
         self.seconds = 0.0  # spent estimating [s]
         self._vectors: deque[np.ndarray] = deque(maxlen=self.stack)
@@ -513,6 +560,8 @@ class EstimatedObservation:
         estimate = self.estimator.estimate(
             frames, turn_threshold_deg=self.turn_threshold_deg, moments=self._moments(frames)
         )
+        if self.tip_reader is not None:
+            estimate = with_tip_reading(estimate, self.tip_reader.read(frames))
         vector = self.tracker.update(estimate)
         self.seconds += time.perf_counter() - t0
         if not self._vectors:
@@ -527,8 +576,8 @@ class EstimatedStateEnv(gym.Wrapper):
 
     The agent of a ``state_estimator`` run trains in this env: the wrapped env renders the
     frames, the estimator reads them, and the agent's replay memory stores the ``(stack, 17)``
-    estimates (:class:`EstimatedObservation`, ``turn_threshold_deg`` as there). Rewards,
-    episode ends and ``info`` are the wrapped env's.
+    estimates (:class:`EstimatedObservation`, ``turn_threshold_deg`` and ``tip_reader`` as
+    there). Rewards, episode ends and ``info`` are the wrapped env's.
     """
 
     def __init__(
@@ -538,9 +587,10 @@ class EstimatedStateEnv(gym.Wrapper):
         stack: int,
         visited: VisitedFrames | None = None,
         turn_threshold_deg: float = 0.0,
+        tip_reader: Any = None,
     ) -> None:
         super().__init__(env)
-        self._estimate = EstimatedObservation(estimator, stack, turn_threshold_deg)
+        self._estimate = EstimatedObservation(estimator, stack, turn_threshold_deg, tip_reader)
         self.visited = visited
         shape = (int(stack), len(OBS_FIELDS)) if int(stack) > 1 else (len(OBS_FIELDS),)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)

@@ -81,6 +81,7 @@ from agents.dqn.logging import MetricsLogger
 from agents.dqn.losses import dqn_loss
 from agents.dqn.networks import make_network, numpy_forward
 from agents.dqn.schedules import EpsilonSchedule
+from agents.dqn.tip_reader import TipReader, pipettes_of
 from agents.evaluate import episode_seeds, run_episode
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path, atomic_write_text
@@ -526,9 +527,16 @@ def train(
         else None
     )
     tuner: EstimatorTuner | None = None
+    # tip_reader: near the edges the tip is read from the frame by the pipette's shape
+    tip_reader = TipReader(pipettes_of(cfg.train_env_kwargs())) if cfg.tip_reader else None
     if estimator is not None:
         env = EstimatedStateEnv(
-            env, estimator, cfg.stack, visited=visited, turn_threshold_deg=cfg.turn_threshold_deg
+            env,
+            estimator,
+            cfg.stack,
+            visited=visited,
+            turn_threshold_deg=cfg.turn_threshold_deg,
+            tip_reader=tip_reader,
         )
     # training reward − paper's reward per newton of F_I (0 unless force_weight_scale ≠ 1)
     extra_force_per_n = (cfg.force_weight_scale - 1.0) * RewardWeights().force_per_n
@@ -743,6 +751,7 @@ def train(
             threads=None,
             estimator=estimator,
             turn_threshold_deg=cfg.turn_threshold_deg,
+            read_tip=cfg.tip_reader,
         )
         played = [run_episode(greedy, eval_env, seed) for seed in eval_seeds]
         online.train()
@@ -933,6 +942,7 @@ def train(
                 demo_data["episode_start"],
                 turn_threshold_deg=cfg.turn_threshold_deg,
                 moments=demo_moments,
+                tip_reader=tip_reader,
             )
             demo_buf = demo_buffer({**demo_data, "states": states}, "state")
         if visited is not None:  # estimator_tune_interval: step 2 goes on fitting it

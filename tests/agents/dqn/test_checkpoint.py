@@ -239,7 +239,7 @@ def test_observed_edge_distances_take_the_margin_field_for_the_edges_near_the_ti
     assert observed(stack)[1] == pytest.approx(1.0)
 
 
-def test_observed_guard_reads_the_newest_estimate_of_a_pixel_policy():
+def test_observed_guard_falls_back_on_the_newest_estimate_where_no_pipette_is_seen():
     from agents.dqn.checkpoint import OBSERVED_GUARD_MARGIN_UM, DQNPolicy, observed_tip_um
     from agents.dqn.estimator import OBS_FIELDS, StateEstimator
     from cellsim.task import FIELD_OF_VIEW_UM
@@ -255,9 +255,9 @@ def test_observed_guard_reads_the_newest_estimate_of_a_pixel_policy():
     assert observed_tip_um(stack[0]) == pytest.approx((50.0, 0.0))
     policy = DQNPolicy(_Prefers(4), "pixels", 4, threads=None, field_guard="observed",
                        estimator=StateEstimator(4))  # fmt: skip
-    assert policy.guard_margin_um == OBSERVED_GUARD_MARGIN_UM > 1.5
+    assert policy.guard_margin_um == OBSERVED_GUARD_MARGIN_UM > 0.5
     policy._estimated = lambda frames: stack  # what the estimator reads from these frames
-    frames = np.zeros((4, 80, 80), np.uint8)
+    frames = np.zeros((4, 80, 80), np.uint8)  # no pipette to read the tip from
     assert policy.act(frames) != 4  # right would end within the margin
     assert policy.last_input is stack
     stack[-1, 0], stack[-1, edge] = 0.0, 5.0

@@ -23,12 +23,15 @@ from agents.dqn.estimator import (
     fit_estimator,
     frame_moments,
     turn_labels,
+    with_tip_reading,
 )
 from agents.dqn.networks import make_network
+from agents.dqn.tip_reader import TipReader
 from agents.dqn.train import train
 from agents.evaluate import evaluate
 from agents.expert import ProbingExpertPolicy
 from cellsim.errors import CellsimError
+from cellsim.task import FIELD_OF_VIEW_UM
 
 
 @pytest.fixture(scope="module")
@@ -307,6 +310,62 @@ def test_config_checks_the_estimator_settings():
     assert cfg.turn_threshold_deg == 0.4
     with pytest.raises(ValueError, match=r"turn_threshold_deg.*≥ 0"):
         cfg.replace(turn_threshold_deg=-1.0)
+    assert cfg.replace(tip_reader=True).tip_reader
+    with pytest.raises(ValueError, match=r"tip_reader.*needs state_estimator"):
+        preset("fast", "state").replace(tip_reader=True)
+
+
+def _walk_to_the_right_edge(seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The frames (one per step) and true tips of an episode that walks out on the right."""
+    env = cellsim.make_env(stack=1, obs_mode="pixels")
+    frame, _ = env.reset(seed=seed)
+    frames, tips = [frame], [env.unwrapped.world.tip_um]
+    while True:
+        frame, _, terminated, truncated, _ = env.step(4)
+        if terminated or truncated:
+            break
+        frames.append(frame)
+        tips.append(env.unwrapped.world.tip_um)
+    return np.stack(frames), np.array(tips)
+
+
+def test_the_tip_read_from_the_frame_replaces_the_estimate_near_the_edges():
+    frames, tips = _walk_to_the_right_edge()
+    x1 = FIELD_OF_VIEW_UM[2]
+    reader = TipReader()
+    tip_x, tip_y, edge = (ESTIMATED_FIELDS.index(f) for f in ("tip_x", "tip_y", "edge_margin"))
+    wrong = np.zeros(len(ESTIMATED_FIELDS), np.float32)
+    wrong[edge] = 5.0  # "far from every edge"
+    changed = 0
+    for frame, tip in zip(frames, tips, strict=True):
+        read = with_tip_reading(wrong, reader.read(frame))
+        if x1 - tip[0] > 20.0 and abs(tip[1]) < 130.0:  # far from the edges: the estimate kept
+            assert read is wrong
+            continue
+        if x1 - tip[0] > 8.0:  # searched for or not, by the pixel the tip is in
+            continue
+        changed += 1
+        assert read is not wrong and wrong[edge] == 5.0  # a copy
+        assert read[tip_x] * 100.0 == pytest.approx(tip[0], abs=0.6)
+        assert read[tip_y] * 100.0 == pytest.approx(tip[1], abs=0.6)
+        assert read[edge] * 10.0 == pytest.approx(x1 - tip[0], abs=0.6)
+    assert changed >= 7
+    assert with_tip_reading(wrong, None) is wrong
+
+
+def test_replayed_and_online_estimates_agree_with_the_tip_reader():
+    est = StateEstimator(4).eval()
+    frames, tips = _walk_to_the_right_edge()
+    batch = estimated_states(est, frames, np.array([0]), tip_reader=TipReader())
+    online = EstimatedObservation(est, 1, tip_reader=TipReader())
+    stacks = [np.stack([frames[max(0, i - k)] for k in (3, 2, 1, 0)]) for i in range(len(frames))]
+    np.testing.assert_allclose(np.stack([online(s) for s in stacks]), batch, atol=1e-5)
+    plain = estimated_states(est, frames, np.array([0]))
+    x = OBS_FIELDS.index("tip_x")
+    near = FIELD_OF_VIEW_UM[2] - tips[:, 0] < 10.0
+    assert near.sum() >= 8
+    np.testing.assert_allclose(batch[near, x] * 100.0, tips[near, 0], atol=0.6)
+    assert np.abs(plain[near, x] * 100.0 - tips[near, 0]).max() > 5.0  # an untrained estimator
 
 
 def test_state_vector_is_the_state_observation_whatever_the_obs_mode():
@@ -417,7 +476,7 @@ TINY_PIXELS = {
 
 @pytest.mark.slow
 def test_training_with_the_estimator_plays_the_pixel_env(tmp_path, expert_demos):
-    cfg = preset("fast", "pixels").replace(**TINY_PIXELS)
+    cfg = preset("fast", "pixels").replace(**TINY_PIXELS, tip_reader=True)
     result = train(cfg, tmp_path / "run", demos=expert_demos)
     report = (tmp_path / "run" / "estimator.json").read_text()
     assert '"updates": 40' in report and "polar_mae_deg" in report
@@ -433,6 +492,7 @@ def test_training_with_the_estimator_plays_the_pixel_env(tmp_path, expert_demos)
     assert best["env_spec"]["q_obs_shape"] == [4, len(OBS_FIELDS)]
     policy = load_policy(result.policy_path, threads=None)
     assert policy.obs_mode == "pixels" and policy.stack == 4
+    assert policy._estimated.tip_reader is policy._tip_reader is not None  # as it trained
     report = evaluate(policy, episodes=2, seed=5).summary()  # plays 4×80×80 frames
     assert report["episodes"] == 2 and 0.0 <= report["success_rate"] <= 1.0
     with pytest.raises(CellsimError, match="trained on observations of shape"):
