@@ -36,7 +36,7 @@ import numpy as np
 
 from cellsim.params import PipetteParams
 from cellsim.render import FRAME_SIZE_PX, GREY_LEVELS, UM_PER_PX, FrameRenderer
-from cellsim.task import FIELD_OF_VIEW_UM
+from cellsim.task import ACTION_DELTAS_UM, FIELD_OF_VIEW_UM
 from cellsim.world import injection_pipette_outline_um
 
 __all__ = ["RING_UM", "TipReader", "TipReading", "injection_coverage", "pipettes_of"]
@@ -51,34 +51,30 @@ _FOREIGN_SLACK = 1.5  # grey levels above the injection's allowed for rounding
 _MIN_AREA_UM2 = 0.5  # less covered area than this is no pipette in sight
 _SEARCH_WITHIN_UM = 12.0  # a rough reading farther than this from every edge is not refined
 _SMALL_AREA_UM2 = 48.0  # less of the rod in sight than this is searched for exhaustively
-_MOVES_UM = ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # the env's moves
 _MAX_MISMATCH = 0.5  # Σ (template − frame)² over the band [px²] above which no match
 
 
-def _strips(
-    size: int, pipettes: PipetteParams
-) -> list[tuple[float, float, float, float, slice, slice]]:
-    """The band's sides as boxes (x0, y0, x1, y1) [µm] with their rows and columns of pixels.
+def _strips(size: int, pipettes: PipetteParams) -> list[tuple[slice, slice]]:
+    """The band's sides as (rows, columns) of pixels.
 
     Right takes the full height, bottom and top the width between left and right. The left
     side is cut in two around the holding pipette: its rows (and one more on each side, for
     the anti-aliasing of its edges) are not read, the pipettes never overlapping.
     """
-    x0, y0, x1, y1 = FIELD_OF_VIEW_UM
-    px = (x1 - x0) / size
-    n = round(RING_UM / px)
-    w = n * px
+    _, _, _, y1 = FIELD_OF_VIEW_UM
+    n = round(RING_UM / UM_PER_PX * size / FRAME_SIZE_PX)
+    px = UM_PER_PX * FRAME_SIZE_PX / size
     half = 0.5 * pipettes.holding_outer_diameter_um
     first = max(math.floor((y1 - half) / px) - 1, 0)  # rows from the top
     last = min(math.ceil((y1 + half) / px) + 1, size)  # one past the last
     strips = [
-        (x0, y1 - first * px, x0 + w, y1, slice(0, first), slice(0, n)),
-        (x0, y0, x0 + w, y1 - last * px, slice(last, size), slice(0, n)),
-        (x1 - w, y0, x1, y1, slice(0, size), slice(size - n, size)),
-        (x0 + w, y0, x1 - w, y0 + w, slice(size - n, size), slice(n, size - n)),
-        (x0 + w, y1 - w, x1 - w, y1, slice(0, n), slice(n, size - n)),
+        (slice(0, first), slice(0, n)),
+        (slice(last, size), slice(0, n)),
+        (slice(0, size), slice(size - n, size)),
+        (slice(size - n, size), slice(n, size - n)),
+        (slice(0, n), slice(n, size - n)),
     ]
-    return [s for s in strips if s[4].stop > s[4].start]
+    return [(rows, cols) for rows, cols in strips if rows.stop > rows.start]
 
 
 def injection_coverage(
@@ -107,7 +103,7 @@ def injection_coverage(
     if g.ndim != 2 or g.shape[0] != g.shape[1]:
         raise ValueError(f"an abstract frame is a square (H, W) image, got shape {g.shape}")
     cover = np.zeros_like(g)
-    for *_, rows, cols in _strips(g.shape[0], pipettes or PipetteParams()):
+    for rows, cols in _strips(g.shape[0], pipettes or PipetteParams()):
         part = g[rows, cols]
         if np.any(part > _INJ + _FOREIGN_SLACK):
             return None
@@ -118,7 +114,7 @@ def injection_coverage(
 def _ring_mask(size: int, pipettes: PipetteParams) -> np.ndarray:
     """``(size, size)`` bool: the pixels :func:`injection_coverage` reads."""
     mask = np.zeros((size, size), dtype=bool)
-    for *_, rows, cols in _strips(size, pipettes):
+    for rows, cols in _strips(size, pipettes):
         mask[rows, cols] = True
     return mask
 
@@ -271,7 +267,7 @@ class TipReader:
             return None, math.inf
         x0, y0, x1, y1 = FIELD_OF_VIEW_UM
         exact = -float(np.sum(cover * cover)) + 1e-9
-        for dx, dy in _MOVES_UM:
+        for dx, dy in ACTION_DELTAS_UM:  # none first
             tip = (self._tracked[0] + dx, self._tracked[1] + dy)
             if x0 <= tip[0] <= x1 and y0 <= tip[1] <= y1:
                 cost = self._cost(cover, tip)
