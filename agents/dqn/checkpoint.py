@@ -69,7 +69,8 @@ FIELD_GUARDS: tuple[str, ...] = ("off", "env", "observed")
 OBSERVED_GUARD_MARGIN_UM = 1.5
 """Default ``guard_margin_um`` of the ``"observed"`` guard of a pixel policy [µm]: the margin
 that absorbs the error of the tip read from the frame (:class:`agents.dqn.tip_reader.TipReader`:
-within 1 µm near the edges but in the corners; BENCHMARKS.md, "Pixels, nineteenth pass")."""
+99% of its readings near the edges within 0.6 µm, the worst 1.7 µm, in a corner; BENCHMARKS.md,
+"Pixels, nineteenth pass")."""
 
 EDGE_AMBIGUITY_UM = 15.0
 """How much farther than the nearest edge, by the observed tip position, an edge may be and

@@ -137,9 +137,9 @@ class TipReader:
     band along the field of view's sides (:func:`injection_coverage`): a search by whole µm
     along each axis, then on grids of 1/2 and 1/4 µm, the position being the middle of the
     equally good ones. The renderer draws on a 1 µm sub-pixel grid, so every tip within the same
-    sub-pixel gives nearly the same frame: the reading is within about 0.5 µm of the truth,
-    1 µm along the sides, 1.5 µm in the corners where little of the rod is in sight
-    (BENCHMARKS.md, "Pixels, nineteenth pass"). The search (about 5 ms) runs only where the
+    sub-pixel gives nearly the same frame: 99% of the distances read within 6 µm of an edge are
+    within 0.6 µm of the truth, the worst 1.7 µm too far, in a corner with the rod almost out of
+    sight (BENCHMARKS.md, "Pixels, nineteenth pass"). The search (about 5 ms) runs only where the
     lowest, leftmost pixel the pipette covers puts the tip within 12 µm of an edge; elsewhere the
     reading is that pixel's lower bounds.
 
