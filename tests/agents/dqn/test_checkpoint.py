@@ -264,6 +264,29 @@ def test_observed_guard_falls_back_on_the_newest_estimate_where_no_pipette_is_se
     assert policy.act(frames) == 4  # in the middle the network's own choice
 
 
+@pytest.mark.parametrize("from_edge_um", [0.7, 1.2, 3.2, 8.0])
+def test_observed_guard_of_a_pixel_policy_reads_the_tip_from_the_frame(from_edge_um):
+    from agents.dqn.checkpoint import DQNPolicy
+    from agents.dqn.estimator import OBS_FIELDS, StateEstimator
+    from cellsim.params import SimParams
+    from cellsim.render import FrameRenderer
+    from cellsim.task import FIELD_OF_VIEW_UM
+    from cellsim.world import World, WorldState
+
+    x1 = FIELD_OF_VIEW_UM[2]
+    tip = (x1 - from_edge_um, -40.3)
+    frame = FrameRenderer().abstract_frame(World.from_state(WorldState(SimParams(), tip, 0, 0, 0)))
+    middle = np.zeros((4, len(OBS_FIELDS)), np.float32)
+    middle[:, OBS_FIELDS.index("edge_margin")] = 5.0  # the estimates: far from every edge
+    policy = DQNPolicy(_Prefers(4), "pixels", 4, threads=None, field_guard="observed",
+                       estimator=StateEstimator(4))  # fmt: skip
+    policy._estimated = lambda frames: middle
+    moves_right = policy.act(np.stack([frame] * 4)) == 4
+    # right is masked where it would end within the 1.5 µm margin by the frame's reading
+    # (within 0.5 µm here), whatever the estimates say
+    assert moves_right == (from_edge_um > 3.0)
+
+
 def test_bad_field_guards_are_refused_in_one_line(tmp_path):
     from agents.dqn.checkpoint import DQNPolicy
 
