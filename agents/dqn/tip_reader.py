@@ -227,12 +227,13 @@ class TipReader:
 
     def _read(self, frame: np.ndarray) -> TipReading | None:
         cover = injection_coverage(frame, self.pipettes)
-        if cover is None or cover.sum() * UM_PER_PX**2 < _MIN_AREA_UM2:
+        if cover is None:
+            return None
+        area = float(cover.sum()) * UM_PER_PX**2
+        if area < _MIN_AREA_UM2:
             return None
         right = self._right
-        outside = cover.copy()
-        outside[:, right] = 0.0
-        if not outside.any():
+        if not cover[:, : right.start].any():  # the right side's columns are the last ones
             first, last = cover[:, right.start], cover[:, right.stop - 1]
             if abs(first.sum() - last.sum()) < 1e-6 and last.sum() > 0:
                 return TipReading((RING_UM,) * 4, None)  # only the rod crossing the right side
@@ -252,21 +253,25 @@ class TipReader:
         if min(rough) > _SEARCH_WITHIN_UM:
             self._tracked = None
             return TipReading(rough, None)
-        tip, best = self._track(cover)
+        energy = float(np.sum(cover * cover))  # Σ cover², the cost's constant
+        tip, best = self._track(cover, energy)
         if tip is None:
-            tip, best = self._search(cover, tip_guess)
+            tip, best = self._search(cover, tip_guess, area)
         self._tracked = tip
-        if best + float(np.sum(cover * cover)) > _MAX_MISMATCH:
+        if best + energy > _MAX_MISMATCH:
             self._tracked = None
             return None
         return TipReading(self._distances(cover, tip), tip)
 
-    def _track(self, cover: np.ndarray) -> tuple[tuple[float, float] | None, float]:
-        """The last frame's tip moved by one move, where the pipette drawn matches exactly."""
+    def _track(self, cover: np.ndarray, energy: float) -> tuple[tuple[float, float] | None, float]:
+        """The last frame's tip moved by one move, where the pipette drawn matches exactly.
+
+        ``energy`` is Σ cover²: an exact match costs −``energy``.
+        """
         if self._tracked is None:
             return None, math.inf
         x0, y0, x1, y1 = FIELD_OF_VIEW_UM
-        exact = -float(np.sum(cover * cover)) + 1e-9
+        exact = -energy + 1e-9
         for dx, dy in ACTION_DELTAS_UM:  # none first
             tip = (self._tracked[0] + dx, self._tracked[1] + dy)
             if x0 <= tip[0] <= x1 and y0 <= tip[1] <= y1:
@@ -277,11 +282,11 @@ class TipReader:
         return None, math.inf
 
     def _search(
-        self, cover: np.ndarray, tip: tuple[float, float]
+        self, cover: np.ndarray, tip: tuple[float, float], area_um2: float
     ) -> tuple[tuple[float, float], float]:
-        """The best tip near the rough guess ``tip``, and its cost."""
+        """The best tip near the rough guess ``tip``, and its cost (``area_um2``: covered)."""
         self.searches += 1
-        if cover.sum() * UM_PER_PX**2 < _SMALL_AREA_UM2:  # little of the rod in sight
+        if area_um2 < _SMALL_AREA_UM2:  # little of the rod in sight
             grid = np.arange(-1.5, 5.25, 0.25)
             tip, best = self._grid(cover, tip, grid, grid)
         else:
