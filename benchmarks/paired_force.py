@@ -11,7 +11,8 @@ policy:
 * the ratio of those means to the demonstrator's on the same scenes;
 * the *paired* ratio: the policy's mean over the scenes both solved, over the demonstrator's
   mean on those scenes (a policy that fails the hardest, most force-hungry scenes cannot look
-  frugal by leaving them out).
+  frugal by leaving them out), with a 95% bootstrap interval over those scenes
+  (:data:`BOOTSTRAP_RESAMPLES` resamples; it covers the scenes, not the training seed).
 
 Run: ``.venv/bin/python benchmarks/paired_force.py DIR/best.pt [...] --episodes 1000 --seed 1
 --workers 2`` (any names ``cellsim evaluate --policy`` accepts; ``--demonstrator`` defaults to
@@ -26,6 +27,18 @@ import argparse
 import numpy as np
 
 from agents.evaluate import EpisodeMetrics, evaluate
+
+BOOTSTRAP_RESAMPLES = 5000
+"""Resamples of the scenes both solved for the paired ratios' intervals."""
+
+
+def _ratio_interval(x: np.ndarray, ref: np.ndarray, rng: np.random.Generator) -> list[float]:
+    """95% percentile-bootstrap interval of ``x.mean() / ref.mean()`` over paired samples."""
+    if len(x) == 0:
+        return [float("nan"), float("nan")]
+    k = rng.integers(0, len(x), size=(BOOTSTRAP_RESAMPLES, len(x)))
+    ratios = x[k].mean(axis=1) / ref[k].mean(axis=1)
+    return [float(v) for v in np.percentile(ratios, [2.5, 97.5])]
 
 
 def _means(episodes: list[EpisodeMetrics], keep: np.ndarray) -> tuple[float, float]:
@@ -48,6 +61,17 @@ def compare(policy: list[EpisodeMetrics], reference: list[EpisodeMetrics]) -> di
     ref_force, ref_ind = _means(reference, ref_ok)
     pair_force, pair_ind = _means(policy, both)
     pair_ref_force, pair_ref_ind = _means(reference, both)
+    rng = np.random.default_rng(0)
+
+    def column(eps: list[EpisodeMetrics], key: str) -> np.ndarray:
+        return np.array([getattr(e, key) for e in eps])[both]
+
+    force_ci = _ratio_interval(
+        column(policy, "total_force_n"), column(reference, "total_force_n"), rng
+    )
+    ind_ci = _ratio_interval(
+        column(policy, "total_indentation_um"), column(reference, "total_indentation_um"), rng
+    )
     return {
         "success": float(ok.mean()),
         "force_uN": 1e6 * force,
@@ -57,6 +81,8 @@ def compare(policy: list[EpisodeMetrics], reference: list[EpisodeMetrics]) -> di
         "both_solved": int(both.sum()),
         "paired_force_ratio": pair_force / pair_ref_force,
         "paired_indentation_ratio": pair_ind / pair_ref_ind,
+        "paired_force_ci95": force_ci,
+        "paired_indentation_ci95": ind_ci,
     }
 
 
@@ -74,8 +100,8 @@ def main() -> None:
     print(f"{args.episodes} scenes of evaluation seed {args.seed}\n")
     print(
         "| policy | success | force [µN] | indentation [µm] | force / demonstrator's |"
-        " indentation / demonstrator's | scenes both solved | paired force ratio |"
-        " paired indentation ratio |"
+        " indentation / demonstrator's | scenes both solved | paired force ratio [95% CI] |"
+        " paired indentation ratio [95% CI] |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     print(
@@ -88,8 +114,13 @@ def main() -> None:
         print(
             f"| {name} | {m['success']:.1%} | {m['force_uN']:.2f} | {m['indentation_um']:.0f} |"
             f" {m['force_ratio']:.3f} | {m['indentation_ratio']:.3f} | {m['both_solved']} |"
-            f" {m['paired_force_ratio']:.3f} | {m['paired_indentation_ratio']:.3f} |"
+            f" {m['paired_force_ratio']:.3f} {_interval(m['paired_force_ci95'])} |"
+            f" {m['paired_indentation_ratio']:.3f} {_interval(m['paired_indentation_ci95'])} |"
         )
+
+
+def _interval(ci: list[float]) -> str:
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
 if __name__ == "__main__":
