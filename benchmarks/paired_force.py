@@ -41,9 +41,14 @@ def _ratio_interval(x: np.ndarray, ref: np.ndarray, rng: np.random.Generator) ->
     return [float(v) for v in np.percentile(ratios, [2.5, 97.5])]
 
 
+def _column(episodes: list[EpisodeMetrics], key: str, keep: np.ndarray) -> np.ndarray:
+    """One metric of the kept episodes."""
+    return np.array([getattr(e, key) for e in episodes])[keep]
+
+
 def _means(episodes: list[EpisodeMetrics], keep: np.ndarray) -> tuple[float, float]:
-    force = np.array([e.total_force_n for e in episodes])[keep]
-    indentation = np.array([e.total_indentation_um for e in episodes])[keep]
+    force = _column(episodes, "total_force_n", keep)
+    indentation = _column(episodes, "total_indentation_um", keep)
     return float(force.mean()), float(indentation.mean())
 
 
@@ -62,15 +67,9 @@ def compare(policy: list[EpisodeMetrics], reference: list[EpisodeMetrics]) -> di
     pair_force, pair_ind = _means(policy, both)
     pair_ref_force, pair_ref_ind = _means(reference, both)
     rng = np.random.default_rng(0)
-
-    def column(eps: list[EpisodeMetrics], key: str) -> np.ndarray:
-        return np.array([getattr(e, key) for e in eps])[both]
-
-    force_ci = _ratio_interval(
-        column(policy, "total_force_n"), column(reference, "total_force_n"), rng
-    )
-    ind_ci = _ratio_interval(
-        column(policy, "total_indentation_um"), column(reference, "total_indentation_um"), rng
+    force_ci, ind_ci = (
+        _ratio_interval(_column(policy, key, both), _column(reference, key, both), rng)
+        for key in ("total_force_n", "total_indentation_um")
     )
     return {
         "success": float(ok.mean()),
