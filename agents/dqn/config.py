@@ -214,6 +214,12 @@ class TrainConfig:
     n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)")
     margin_weight: float = _f(0.0, "weight of the DQfD large-margin loss on demos; 0 = off")
     margin: float = _f(0.8, "margin of the large-margin loss")
+    margin_end_fraction: float = _f(
+        1.0,
+        "margin_weight at the end of step 2's budget, as a fraction (linear decay over step 2;"
+        " 1 = off): 0 lets the agent leave its demonstrator's choices behind, the TD loss on"
+        " the demonstrations staying",
+    )
     advantage_alpha: float = _f(
         0.0,
         "advantage learning: subtract this share of the target network's action gap at s from"
@@ -332,6 +338,7 @@ class TrainConfig:
             "hard_start_fraction",
             "ema_tau",
             "advantage_alpha",
+            "margin_end_fraction",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
         for name in ("learning_rate", "huber_delta", "estimator_learning_rate"):

@@ -834,18 +834,20 @@ def train(
             per_n = multiplier * RewardWeights().force_per_n  # negative: a charge
             batch = batch._replace(returns=batch.returns + per_n * batch.cost_returns)
         t0 = timer.add("sample", t0)
+        # the decays of step 2 (lr_end_fraction, margin_end_fraction): 1 → end over its budget
+        used = budget_fraction() if counters["phase"] == "interact" else 0.0
         terms = dqn_loss(
             online,
             target,
             batch,
             cfg.double_dqn,
             cfg.huber_delta,
-            cfg.margin_weight,
+            cfg.margin_weight * (1.0 - (1.0 - cfg.margin_end_fraction) * used),
             cfg.margin,
             cfg.advantage_alpha,
         )
         if cfg.lr_end_fraction < 1.0 and counters["phase"] == "interact":
-            lr = cfg.learning_rate * (1.0 - (1.0 - cfg.lr_end_fraction) * budget_fraction())
+            lr = cfg.learning_rate * (1.0 - (1.0 - cfg.lr_end_fraction) * used)
             for group in optimizer.param_groups:
                 group["lr"] = lr
         optimizer.zero_grad(set_to_none=True)

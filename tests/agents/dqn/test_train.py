@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -171,6 +172,29 @@ def test_learning_rate_decays_linearly_over_the_budget(tmp_path, expert_demos):
     assert lr == pytest.approx(1e-4, rel=0.02)
     with pytest.raises(ValueError, match="lr_end_fraction"):
         tiny(lr_end_fraction=0.0)
+
+
+def test_margin_weight_decays_over_step_2_only_when_asked(tmp_path, expert_demos):
+    def weights(run):  # the margin's weight per logged interval: (loss - td) / margin
+        rows = read_csv(tmp_path / run / "losses.csv")
+        return [
+            (r["phase"], (float(r["loss"]) - float(r["td_loss"])) / float(r["margin_loss"]))
+            for r in rows
+            if float(r["margin_loss"]) > 1e-6
+        ]
+
+    train(tiny(margin_weight=0.5, margin_end_fraction=0.0), tmp_path / "decay", demos=expert_demos)
+    decay = weights("decay")
+    pretrain = [w for phase, w in decay if phase == "pretrain"]
+    interact = [w for phase, w in decay if phase == "interact"]
+    assert pretrain and pretrain == pytest.approx([0.5] * len(pretrain), rel=1e-4)
+    assert interact[0] > 0.3 and interact[-1] < 0.1  # 0.5 → 0 over the 400 env steps
+    assert all(a >= b - 1e-6 for a, b in itertools.pairwise(interact))
+    train(tiny(margin_weight=0.5), tmp_path / "constant", demos=expert_demos)
+    constant = [w for _, w in weights("constant")]
+    assert constant == pytest.approx([0.5] * len(constant), rel=1e-4)
+    with pytest.raises(ValueError, match="margin_end_fraction"):
+        tiny(margin_end_fraction=1.5)
 
 
 def test_resume_never_replaces_a_newer_best_network_with_a_worse_one(tmp_path, expert_demos):
