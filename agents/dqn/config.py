@@ -574,8 +574,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             # a true-state Q-network on the estimates solves 92% against 76% (sixteenth pass)
             "turn_threshold_deg": 0.4,
             # near the edges the tip is read from the frame by the pipette's shape: the
-            # network alone then keeps the pipette in sight (98.6% with 0% and 99.3% with
-            # 0.1% out of sight, seeds 2 and 1, against 96.3-97.2% with 1.3-2.2% without)
+            # network alone then nearly keeps the pipette in sight (98.6% with 0%, 99.3% and
+            # 98.3% with 0.1% out of sight, seeds 2, 1, 0, against 96.3-97.2% with 1.3-2.2%)
             "tip_reader": True,
             "time_limit_min": 60.0,
             "eval_interval_episodes": 150,
