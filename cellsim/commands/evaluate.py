@@ -56,8 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--guard-margin-um", type=float, default=None, metavar="UM",
         help="with --field-guard: also forbid moves that bring the tip within UM µm of the"
-        " edge (default: 2 for 'observed' on a pixel checkpoint, to absorb the estimate's"
-        " error; else 0)",
+        " edge (default: 1.5 for 'observed' on a pixel checkpoint, to absorb the error of"
+        " the tip read from the frame; else 0)",
     )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument(

@@ -91,3 +91,13 @@ def test_unwritable_output_is_one_line_in_a_real_process(tmp_path):
     assert proc.returncode == 2
     assert "is a directory" in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0
+
+
+def test_help_states_the_observed_guards_default_margin(capsys):
+    from agents.dqn.checkpoint import OBSERVED_GUARD_MARGIN_UM
+
+    with pytest.raises(SystemExit) as info:
+        main(["evaluate", "--help"])
+    assert info.value.code == 0
+    help_text = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
+    assert f"default: {OBSERVED_GUARD_MARGIN_UM:g} for 'observed'" in help_text
