@@ -7,7 +7,10 @@ pipette), renders the frame as the env does, and reports quantiles of (read − 
 every edge within that distance (and the worst): positive errors are what a field guard's
 margin must absorb.
 Tips within 2 µm of two edges (``corner``) are reported apart: little of the rod is in sight
-there.
+there. The others (``side``) are also reported by edge. ``top_edge``: as many tips again,
+within 3 µm of the top edge, anywhere right of the cell, where strokes along the top of the
+cell run (the readings more than 0.6 µm too far, and how many of them are within 5 µm of the
+right edge, where the rod is almost out of sight).
 
 Speed: the reader's time per frame (searching each frame afresh, and following the tip along
 its 1 µm moves), against the anchor of the same run, one ``step`` of the pixel env with random
@@ -79,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     renderer, params = FrameRenderer(), SimParams()
     errors: dict[str, list[float]] = {"side": [], "corner": []}
+    by_edge: dict[str, list[float]] = {e: [] for e in EDGES}  # the side tips, by edge
     unread = 0
     frames = []
     worst = {"error_um": -np.inf}
@@ -95,10 +99,28 @@ def main(argv: list[str] | None = None) -> int:
         for edge, (read, t) in enumerate(zip(reading.distances_um, true, strict=True)):
             if t < args.within_um:
                 errors[kind].append(read - t)
+                if kind == "side":
+                    by_edge[EDGES[edge]].append(read - t)
                 if read - t > worst["error_um"]:
                     worst = {"error_um": round(read - t, 3), "edge": EDGES[edge],
                              "tip_um": [round(v, 2) for v in tip],
                              "true_um": [round(v, 2) for v in true]}  # fmt: skip
+
+    # the top edge, where strokes along the top of the cell run: tips within 3 µm of it, x
+    # anywhere right of the cell (the corners near the right edge included)
+    top: list[tuple[float, float]] = []  # (tip x, read − true distance to the top edge)
+    top_worst: dict = {"error_um": -np.inf}
+    for _ in range(args.tips):
+        tip = (float(rng.uniform(80.0, X1 - 0.05)), float(Y1 - rng.uniform(0.01, 3.0)))
+        frame = renderer.abstract_frame(World.from_state(WorldState(params, tip, 0.3, 1.0, 0)))
+        reading = TipReader().read(frame)
+        if reading is None:
+            continue
+        error = float(reading.distances_um[3] - (Y1 - tip[1]))
+        top.append((tip[0], error))
+        if error > top_worst["error_um"]:
+            top_worst = {"error_um": round(error, 3), "tip_um": [round(v, 2) for v in tip]}
+    over = [x for x, e in top if e > 0.6]
 
     # speed: searching every frame afresh, and following one tip along an episode's moves
     n_time = min(len(frames), 300)
@@ -132,7 +154,14 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "unread": unread,
         "error_um": {k: quantiles(v) for k, v in errors.items()},
+        "side_error_um_by_edge": {k: quantiles(v) for k, v in by_edge.items()},
         "worst": worst,
+        "top_edge": {
+            "error_um": quantiles([e for _, e in top]),
+            "over_0.6um": len(over),
+            "over_0.6um_within_5um_of_right": sum(x > X1 - 5.0 for x in over),
+            "worst": top_worst,
+        },
         "anchor_env_step_ms": round(step_ms, 3),
         "search_ms": round(search_ms, 3),
         "search_per_env_step": round(search_ms / step_ms, 2),

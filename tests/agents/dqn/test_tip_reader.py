@@ -94,6 +94,19 @@ def test_far_from_the_edges_it_gives_lower_bounds_without_searching():
     assert reader.read(_frame((60.0, 100.0))) == TipReading((RING_UM,) * 4, None)
 
 
+@pytest.mark.parametrize("x_um", [150.05, 150.5, 150.95])
+@pytest.mark.parametrize("from_top_um", [0.05, 0.2, 0.5, 0.9])
+def test_a_tip_at_the_top_in_the_right_sides_first_column_is_not_the_rod_crossing(
+    x_um, from_top_um
+):
+    # The rod cut by the top edge, its tip in the first column of the right side's band, once
+    # passed for the rod crossing that side: "40 µm from every edge", a move up allowed.
+    tip = (x_um, Y1 - from_top_um)
+    reading = TipReader().read(_frame(tip))
+    assert reading is not None and reading.tip_um is not None
+    assert reading.distances_um[3] <= from_top_um + 0.6
+
+
 def test_reads_the_frames_of_an_episode_as_the_env_draws_them():
     import cellsim
 
