@@ -171,6 +171,12 @@ class TrainConfig:
         " 0 = off",
     )
     hard_start_deg: float = _f(110.0, "hard_start_fraction: the least starting distance [deg]")
+    lift_explore_prob: float = _f(
+        0.0,
+        "step 2's exploration only: after a step that turned the cell, with this probability"
+        " move the tip 1 um out along the contact normal (the move that indents least) instead"
+        " of acting, so the replay shows whether a shallower press still turns it; 0 = off",
+    )
     failed_scenes_kept: int = _f(200, "most recent failed scenes kept for replay_failed_fraction")
     train_frequency: int = _f(1, "env steps between updates in step 2")
     gradient_steps: int = _f(1, "updates each time step 2 trains")
@@ -336,6 +342,7 @@ class TrainConfig:
             "gamma",
             "replay_failed_fraction",
             "hard_start_fraction",
+            "lift_explore_prob",
             "ema_tau",
             "advantage_alpha",
             "margin_end_fraction",

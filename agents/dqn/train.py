@@ -85,7 +85,7 @@ from agents.dqn.tip_reader import TipReader, pipettes_of
 from agents.evaluate import episode_seeds, run_episode
 from cellsim.errors import CellsimError
 from cellsim.fileio import atomic_path, atomic_write_text
-from cellsim.task import RewardWeights
+from cellsim.task import ACTION_DELTAS_UM, RewardWeights
 
 __all__ = [
     "FailedScenes",
@@ -313,6 +313,33 @@ def demonstrator_force_n(cfg: TrainConfig) -> float:
             " scenes: no force budget can be set from it"
         )
     return float(force)
+
+
+def lift_action(info: Mapping[str, Any]) -> int | None:
+    """The move that takes the tip out of the cell along the contact normal, after a turn.
+
+    ``lift_explore_prob``'s exploration: on a step that turned the cell (``rotated_deg`` ≠ 0)
+    with the tip in contact, the one of the four 1 µm moves of
+    :data:`cellsim.task.ACTION_DELTAS_UM` most aligned with the outward contact normal α (the
+    move that indents least). None on any other step.
+
+    Parameters
+    ----------
+    info : Mapping
+        The env's ``info`` of the last step.
+
+    Returns
+    -------
+    int or None
+        The action, or None.
+    """
+    if not info.get("in_contact") or not info.get("rotated_deg"):
+        return None
+    alpha = math.radians(float(info["contact_angle_deg"]))
+    nx, ny = math.cos(alpha), math.sin(alpha)
+    scores = [dx * nx + dy * ny for dx, dy in ACTION_DELTAS_UM]
+    scores[0] = -math.inf  # staying is not a lift
+    return int(np.argmax(scores))
 
 
 def next_multiplier(
@@ -1029,6 +1056,7 @@ def train(
             return obs, seed
 
         obs, scene = new_episode()
+        last_info: Mapping[str, Any] = {}  # no turn before an episode's first step
         ep = {"return": 0.0, "force": 0.0, "ind": 0.0, "steps": 0}
         act_numpy = numpy_forward(online)  # None for the pixel CNNs: torch acts for them
         while True:
@@ -1041,7 +1069,10 @@ def train(
                 break
             t0 = time.perf_counter()
             epsilon = eps_schedule(counters["env_steps"])
-            if rng.random() < epsilon:
+            lift = lift_action(last_info) if cfg.lift_explore_prob > 0 else None
+            if lift is not None and rng.random() < cfg.lift_explore_prob:
+                action = lift
+            elif rng.random() < epsilon:
                 action = int(rng.integers(n_actions))
             elif act_numpy is not None:
                 action = int(np.argmax(act_numpy(obs)))
@@ -1050,6 +1081,7 @@ def train(
                     action = int(online(torch.as_tensor(obs).unsqueeze(0)).argmax())
             t0 = timer.add("act", t0)
             next_obs, reward, terminated, truncated, info = env.step(action)
+            last_info = info
             t0 = timer.add("env", t0)
             if tuner is not None and (counters["env_steps"] + 1) % cfg.estimator_tune_interval == 0:
                 tuner.update(rng)
@@ -1094,6 +1126,7 @@ def train(
                     greedy_evaluation()
                 t0 = time.perf_counter()
                 obs, scene = new_episode()
+                last_info = {}
                 timer.add("env", t0)
                 if bar is not None:
                     bar.update(1)

@@ -17,6 +17,7 @@ from agents.dqn.logging import read_csv
 from agents.dqn.train import (
     charge_excess_force,
     evaluation_rank,
+    lift_action,
     next_multiplier,
     reweigh_force,
     train,
@@ -640,3 +641,33 @@ def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
         q = torch.stack([n(torch.as_tensor(obs)[None])[0] for n in nets]).mean(0).numpy()
     np.testing.assert_allclose(policy.q_values(obs), q, rtol=1e-6)
     assert not np.allclose(q, nets[0](torch.as_tensor(obs)[None])[0].detach().numpy())
+
+
+def test_lift_action_moves_out_of_the_cell_after_a_turn():
+    from agents.expert import ExpertPolicy
+
+    assert lift_action({}) is None
+    assert lift_action({"in_contact": True, "rotated_deg": 0.0, "contact_angle_deg": 90.0}) is None
+    for alpha, move in ((90.0, 1), (-90.0, 2), (180.0, 3), (10.0, 4)):
+        info = {"in_contact": True, "rotated_deg": 0.5, "contact_angle_deg": alpha}
+        assert lift_action(info) == move
+    env = cellsim.make_env(stack=1, obs_mode="state")
+    policy = ExpertPolicy()
+    lifted = 0
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        policy.reset(np.random.default_rng(seed))
+        done = False
+        while not done:  # the expert's turning steps, each followed by the lift
+            obs, _, terminated, truncated, info = env.step(policy.act(obs, env))
+            done = terminated or truncated
+            lift = lift_action(info)
+            if lift is not None and not done:
+                depth = info["indentation_um"]
+                obs, _, terminated, truncated, after = env.step(lift)
+                done = terminated or truncated
+                assert after["indentation_um"] < depth - 0.5  # about 1 µm out of the cell
+                lifted += 1
+    assert lifted > 50
+    with pytest.raises(ValueError, match="lift_explore_prob"):
+        tiny(lift_explore_prob=-0.1)
