@@ -13,12 +13,14 @@ steps 1 µm or more past it is force that one move out of the cell would have sa
 Last, the return each policy earns on the reward a DQN is trained on, from the first step with
 the discount γ and over every episode: Eq. 5 with its force term ``force_weight_scale`` times
 as heavy, ``excess_force_weight_scale`` times Eq. 5's force weight charged on F_I − F_I,min, and
-``exit_penalty`` more for leaving the field of view (``--gamma`` and the three weights default
-to ``--preset fast --obs state``'s, ``--excess-force-weight-scale`` to 20). A trained agent that
+``exit_penalty`` more for leaving the field of view (``--gamma``, ``--force-weight-scale`` and
+``--exit-penalty`` default to ``--preset fast --obs state``'s, ``--excess-force-weight-scale`` to
+20). A trained agent that
 presses deeper than its demonstrator but earns more of this return is doing what it was asked.
 
 Run: ``.venv/bin/python benchmarks/force_breakdown.py probing-expert DIR/best.pt --episodes 50``
-(any names ``cellsim evaluate --policy`` accepts; BENCHMARKS.md, "Force, fourteenth pass").
+(any names ``cellsim evaluate --policy`` accepts; BENCHMARKS.md, "Force, fourteenth pass" and
+"Force, twenty-third pass").
 """
 
 from __future__ import annotations
