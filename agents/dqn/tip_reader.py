@@ -234,12 +234,12 @@ class TipReader:
             return None
         right = self._right
         if not cover[:, : right.start].any():  # the right side's columns are the last ones
-            first, last = cover[:, right.start], cover[:, right.stop - 1]
+            first, last = float(cover[:, right.start].sum()), float(cover[:, right.stop - 1].sum())
             # Only the rod crossing the right side, the tip left of it, shows the rod's whole
             # diameter in every column there. Less of it is the rod cut by the top edge, with
             # the tip in the side's first column: read it below.
-            whole = float(last.sum()) * UM_PER_PX >= self.pipettes.injection_outer_diameter_um - 1.0
-            if abs(first.sum() - last.sum()) < 1e-6 and last.sum() > 0 and whole:
+            whole = last * UM_PER_PX >= self.pipettes.injection_outer_diameter_um - 1.0
+            if abs(first - last) < 1e-6 and whole:
                 return TipReading((RING_UM,) * 4, None)
         fx0, fy0, fx1, fy1 = FIELD_OF_VIEW_UM
         ys, xs = np.nonzero(cover)
