@@ -39,6 +39,7 @@ from cellsim.errors import CellsimError
 from cellsim.task import RewardWeights
 
 __all__ = [
+    "DEMO_POLICIES",
     "PRESETS",
     "TUNED_UPDATES",
     "VARIANTS",
@@ -57,6 +58,9 @@ def _f(default: Any, help: str) -> Any:
         raise TypeError("mutable default")
     return field(default=default, metadata={"help": help})
 
+
+DEMO_POLICIES: tuple[str, ...] = ("expert", "probing-expert", "noisy-expert")
+"""The scripted operators ``demo_policy`` can name (they record demonstrations, replay scenes)."""
 
 VARIANTS: dict[str, tuple[bool, bool]] = {
     "dqn": (False, False),
@@ -198,7 +202,9 @@ class TrainConfig:
         " evaluation raises while its mean total force (successful episodes) is above this"
         " fraction of demo_policy's on the same scenes and lowers, down to 0, while it is below"
         " (a Lagrange multiplier); the evaluations then rank networks by success, then by how"
-        " far over the budget, then by return; needs eval_interval_episodes > 0; 0 = off",
+        " far over the budget, then by return; needs eval_interval_episodes > 0; demo_policy"
+        " must be the scripted policy that recorded --demos (for a person's or a network's"
+        " demonstrations the budget is a fraction of their own mean); 0 = off",
     )
     force_multiplier_lr: float = _f(
         10.0,
@@ -369,7 +375,7 @@ class TrainConfig:
             value = getattr(self, name)
             need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
         need(
-            self.demo_policy in ("expert", "probing-expert", "noisy-expert"),
+            self.demo_policy in DEMO_POLICIES,
             "demo_policy",
             "expected expert|probing-expert|noisy-expert",
         )

@@ -68,7 +68,7 @@ import cellsim
 from agents.demos import excess_force_n
 from agents.dqn.buffers import FrameReplay, MixedSampler
 from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint, save_checkpoint
-from agents.dqn.config import TrainConfig, resolve_threads
+from agents.dqn.config import DEMO_POLICIES, TrainConfig, resolve_threads
 from agents.dqn.estimator import (
     EstimatedStateEnv,
     EstimatorTuner,
@@ -313,6 +313,60 @@ def demonstrator_force_n(cfg: TrainConfig) -> float:
             " scenes: no force budget can be set from it"
         )
     return float(force)
+
+
+def budget_reference_n(
+    cfg: TrainConfig, recorder: str | None, demo_data: Mapping[str, np.ndarray] | None
+) -> tuple[float, str]:
+    """The force the budget is a fraction of [N], and whose force it is (for the log).
+
+    A scripted recorder (or demonstrations recorded in the run, ``recorder`` None) is played on
+    the greedy evaluations' own scenes (:func:`demonstrator_force_n`). Demonstrations of another
+    recorder (a person at ``cellsim play``, a trained network) cannot be replayed on those
+    scenes; the budget is then a fraction of their own mean total force over their successful
+    episodes. :func:`check_budget_recorder` has already refused a scripted recorder that is not
+    ``cfg.demo_policy``.
+
+    Raises
+    ------
+    CellsimError
+        If the demonstrator solves none of the scenes, or none of the demonstrations succeeded.
+    """
+    if recorder is None or recorder in DEMO_POLICIES:
+        where = f"{cfg.demo_policy}'s {{:.2f}} µN on the {cfg.eval_episodes} scenes of the"
+        return demonstrator_force_n(cfg), where + " greedy evaluations"
+    assert demo_data is not None
+    success = np.asarray(demo_data["episode_success"], dtype=bool)
+    if not success.any():
+        raise CellsimError(
+            f"the demonstrations recorded by {recorder!r} have no successful episode:"
+            " no force budget can be set from them"
+        )
+    force = np.asarray(demo_data["episode_total_force_n"], dtype=np.float64)[success]
+    where = f"the {{:.2f}} µN of {recorder!r}'s {int(success.sum())} successful demonstrations"
+    return float(math.fsum(force) / len(force)), where
+
+
+def check_budget_recorder(cfg: TrainConfig, recorder: str | None, source: object) -> None:
+    """Refuse a force budget measured against another scripted policy than the recorder's.
+
+    ``cfg.demo_policy`` plays the evaluations' scenes for the budget; demonstrations recorded
+    by another scripted policy (the file names its recorder) would set the agent a budget of
+    a demonstrator it never learned from.
+
+    Raises
+    ------
+    CellsimError
+        If ``force_budget_fraction`` > 0 and ``recorder`` is a scripted policy other than
+        ``cfg.demo_policy``.
+    """
+    scripted = recorder in DEMO_POLICIES
+    if cfg.force_budget_fraction > 0 and scripted and recorder != cfg.demo_policy:
+        raise CellsimError(
+            f"demonstrations {source} were recorded by {recorder}, but demo_policy is"
+            f" {cfg.demo_policy}: the force budget would compare the agent with a"
+            f" demonstrator it did not learn from; train with --set demo_policy={recorder}"
+        )
 
 
 def lift_action(info: Mapping[str, Any]) -> int | None:
@@ -599,9 +653,18 @@ def train(
     # ---- buffers
     demo_data: Mapping[str, np.ndarray] | None = None
     demo_buf: FrameReplay | None = None
+    recorder: str | None = None  # the policy that recorded a demonstrations file
     if demos is not None:  # also for the human level of the figures
-        demo_data = load_demo_arrays(demos) if isinstance(demos, str | Path) else demos
+        if isinstance(demos, str | Path):
+            from agents.demos import load_demos
+
+            dataset = load_demos(demos)
+            demo_data, recorder = dataset.arrays(), str(dataset.policy)
+        else:
+            demo_data = demos
     source = demos if isinstance(demos, str | Path) else "in memory"
+    if cfg.uses_demos:
+        check_budget_recorder(cfg, recorder, source)
 
     # force_budget_fraction: the excess force is stored as every transition's cost
     cost_key = "excess_force_n" if cfg.force_budget_fraction > 0 else None
@@ -687,12 +750,11 @@ def train(
 
     # ---- force_budget_fraction: the demonstrator on the evaluations' scenes (once per run)
     if cfg.force_budget_fraction > 0 and "force_budget_n" not in counters:
-        reference = demonstrator_force_n(cfg)
+        reference, whose = budget_reference_n(cfg, recorder if cfg.uses_demos else None, demo_data)
         counters["force_budget_n"] = cfg.force_budget_fraction * reference
         say(
             f"force budget: {1e6 * counters['force_budget_n']:.2f} µN per episode"
-            f" ({cfg.force_budget_fraction:g} × {cfg.demo_policy}'s {1e6 * reference:.2f} µN"
-            f" on the {cfg.eval_episodes} scenes of the greedy evaluations)"
+            f" ({cfg.force_budget_fraction:g} × {whose.format(1e6 * reference)})"
         )
 
     # ---- levels of Fig. 5/6 (once per run)

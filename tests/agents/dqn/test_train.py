@@ -542,6 +542,7 @@ def test_force_budget_charges_the_current_multiplier_on_the_stored_excess(
     monkeypatch.setattr(train_module, "run_episode", play)
     # a budget a tenth of the demonstrator's force: the multiplier can only grow
     cfg = tiny(
+        demo_policy="expert",  # the demonstrations' recorder
         force_budget_fraction=0.1,
         force_multiplier_lr=3.0,
         eval_interval_episodes=1,
@@ -598,6 +599,39 @@ def test_force_budget_charges_the_current_multiplier_on_the_stored_excess(
     kept = [(e["success"], -e["over"], e["return"]) for e in snaps]
     np.testing.assert_allclose(kept, best3, rtol=1e-9)
     assert len({round(k[1], 6) for k in map(key, rows)}) >= 3  # the overshoots differ
+
+
+def test_force_budget_is_set_against_the_recorder_of_the_demonstrations(tmp_path, expert_demos):
+    from agents.demos import DEMOS_FORMAT, load_demos
+
+    # recorded by the expert, but the budget would be measured on the probing expert
+    assert tiny().demo_policy == "probing-expert"
+    with pytest.raises(
+        CellsimError,
+        match=r"expert30\.npz were recorded by expert, but demo_policy is probing-expert: .*"
+        r"--set demo_policy=expert$",
+    ):
+        train(tiny(force_budget_fraction=0.9), tmp_path / "a", demos=expert_demos)
+    assert not (tmp_path / "a" / "model.pt").exists()  # refused before any training
+    # without a budget the recorder does not matter
+    train(tiny(train_env_steps=100), tmp_path / "b", demos=expert_demos)
+    # a person's demonstrations cannot replay the evaluations' scenes: the budget is a fraction
+    # of their own mean total force over their successful episodes
+    data = load_demos(expert_demos).arrays()
+    data["episode_success"] = data["episode_success"].copy()
+    data["episode_success"][::3] = False  # the failed ones do not count
+    np.savez(tmp_path / "human.npz", format=np.array(DEMOS_FORMAT), stack=1, policy="human", **data)
+    train(
+        tiny(force_budget_fraction=0.5, train_env_steps=100), tmp_path / "c", tmp_path / "human.npz"
+    )
+    counters = load_checkpoint(tmp_path / "c" / "model.pt")["counters"]
+    solved = data["episode_total_force_n"][data["episode_success"]]
+    assert counters["force_budget_n"] == pytest.approx(0.5 * solved.mean(), rel=1e-12)
+    assert abs(solved.mean() / data["episode_total_force_n"].mean() - 1) > 1e-3  # not all of them
+    data["episode_success"][:] = False
+    np.savez(tmp_path / "none.npz", format=np.array(DEMOS_FORMAT), stack=1, policy="human", **data)
+    with pytest.raises(CellsimError, match="recorded by 'human' have no successful episode"):
+        train(tiny(force_budget_fraction=0.5), tmp_path / "d", demos=tmp_path / "none.npz")
 
 
 def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
