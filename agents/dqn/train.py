@@ -32,7 +32,7 @@ Read top to bottom, as CleanRL's ``dqn.py``:
    demonstrations' alike (:func:`charge_excess_force`); with ``force_budget_fraction`` > 0 a
    Lagrange multiplier adds to that charge, raised or lowered after each greedy evaluation by how
    far its mean total force is from the budget, a fraction of the demonstrator's force on the same
-   scenes (:func:`demonstrator_force_n`, :func:`next_multiplier`);
+   scenes (:func:`budget_reference_n`, :func:`next_multiplier`);
    the excess is then stored as each transition's cost and charged at sampling time, so the
    whole replay always pays the current multiplier; with ``exit_penalty`` > 0 the agent's
    exits from the field of view are stored with that much less reward (the demonstrations have
