@@ -65,7 +65,7 @@ import numpy as np
 import torch
 
 import cellsim
-from agents.demos import excess_force_n
+from agents.demos import excess_force_n, load_demos
 from agents.dqn.buffers import FrameReplay, MixedSampler
 from agents.dqn.checkpoint import CHECKPOINT_FORMAT, DQNPolicy, load_checkpoint, save_checkpoint
 from agents.dqn.config import DEMO_POLICIES, TrainConfig, resolve_threads
@@ -318,7 +318,7 @@ def demonstrator_force_n(cfg: TrainConfig) -> float:
 def budget_reference_n(
     cfg: TrainConfig, recorder: str | None, demo_data: Mapping[str, np.ndarray] | None
 ) -> tuple[float, str]:
-    """The force the budget is a fraction of [N], and whose force it is (for the log).
+    """The force the budget is a fraction of [N], and what it is (for the log).
 
     A scripted recorder (or demonstrations recorded in the run, ``recorder`` None) is played on
     the greedy evaluations' own scenes (:func:`demonstrator_force_n`). Demonstrations of another
@@ -333,8 +333,11 @@ def budget_reference_n(
         If the demonstrator solves none of the scenes, or none of the demonstrations succeeded.
     """
     if recorder is None or recorder in DEMO_POLICIES:
-        where = f"{cfg.demo_policy}'s {{:.2f}} µN on the {cfg.eval_episodes} scenes of the"
-        return demonstrator_force_n(cfg), where + " greedy evaluations"
+        force = demonstrator_force_n(cfg)
+        return force, (
+            f"{cfg.demo_policy}'s {1e6 * force:.2f} µN on the {cfg.eval_episodes} scenes of the"
+            " greedy evaluations"
+        )
     assert demo_data is not None
     success = np.asarray(demo_data["episode_success"], dtype=bool)
     if not success.any():
@@ -342,9 +345,12 @@ def budget_reference_n(
             f"the demonstrations recorded by {recorder!r} have no successful episode:"
             " no force budget can be set from them"
         )
-    force = np.asarray(demo_data["episode_total_force_n"], dtype=np.float64)[success]
-    where = f"the {{:.2f}} µN of {recorder!r}'s {int(success.sum())} successful demonstrations"
-    return float(math.fsum(force) / len(force)), where
+    solved = np.asarray(demo_data["episode_total_force_n"], dtype=np.float64)[success]
+    force = math.fsum(solved) / len(solved)
+    return (
+        force,
+        f"the {1e6 * force:.2f} µN of {recorder!r}'s {len(solved)} successful demonstrations",
+    )
 
 
 def check_budget_recorder(cfg: TrainConfig, recorder: str | None, source: object) -> None:
@@ -656,8 +662,6 @@ def train(
     recorder: str | None = None  # the policy that recorded a demonstrations file
     if demos is not None:  # also for the human level of the figures
         if isinstance(demos, str | Path):
-            from agents.demos import load_demos
-
             dataset = load_demos(demos)
             demo_data, recorder = dataset.arrays(), str(dataset.policy)
         else:
@@ -750,11 +754,11 @@ def train(
 
     # ---- force_budget_fraction: the demonstrator on the evaluations' scenes (once per run)
     if cfg.force_budget_fraction > 0 and "force_budget_n" not in counters:
-        reference, whose = budget_reference_n(cfg, recorder if cfg.uses_demos else None, demo_data)
+        reference, what = budget_reference_n(cfg, recorder if cfg.uses_demos else None, demo_data)
         counters["force_budget_n"] = cfg.force_budget_fraction * reference
         say(
             f"force budget: {1e6 * counters['force_budget_n']:.2f} µN per episode"
-            f" ({cfg.force_budget_fraction:g} × {whose.format(1e6 * reference)})"
+            f" ({cfg.force_budget_fraction:g} × {what})"
         )
 
     # ---- levels of Fig. 5/6 (once per run)
