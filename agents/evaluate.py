@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -22,12 +22,14 @@ from agents.policies import Policy, make_policy
 
 __all__ = [
     "SUMMARY_KEYS",
+    "VISION_SUMMARY_KEYS",
     "EpisodeMetrics",
     "EvalReport",
     "episode_seeds",
     "evaluate",
     "hard_episode_seeds",
     "make_policy_env",
+    "policy_env",
     "policy_rng",
     "run_episode",
     "summarize",
@@ -45,6 +47,25 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "episodes",
 )
 """Keys of :meth:`EvalReport.summary` (the ``cellsim evaluate --json`` keys of DESIGN.md)."""
+
+VISION_SUMMARY_KEYS: tuple[str, ...] = (
+    "vision_failure_rate",
+    "mean_tip_error_um",
+    "mean_polar_error_deg",
+)
+"""Keys :meth:`EvalReport.summary` adds when the episodes were observed through a vision
+wrapper (``info["vision"]``, e.g. :class:`calibration.loop.MicrographObservation`)."""
+
+VISION_FIELDS: tuple[str, ...] = (
+    "vision_frames",
+    "vision_lost_frames",
+    "mean_tip_error_um",
+    "mean_polar_error_deg",
+)
+"""Fields of :class:`EpisodeMetrics` that only a vision-observed episode fills."""
+
+EnvWrapper = Callable[[Any], Any]
+"""``env_wrapper(env) -> env``: changes what a policy observes (picklable for ``workers > 1``)."""
 
 POLICY_STREAM = 0x5EED
 """Second word of the seed sequence of a policy's generator (keeps it apart from the env's)."""
@@ -70,6 +91,12 @@ class EpisodeMetrics:
         Sum over the steps of F_I (``info["force_n"]``) [N].
     total_indentation_um : float
         Sum over the steps of the indentation (``info["indentation_um"]``) [µm].
+    vision_frames, vision_lost_frames : int or None
+        With a vision wrapper (``info["vision"]``): frames observed (reset included) and those
+        in which a structure was not found; None otherwise.
+    mean_tip_error_um, mean_polar_error_deg : float or None
+        With a vision wrapper: mean error of the perceived tip [µm] and polar angle [deg]
+        against the simulator's over the episode's frames; None otherwise.
     """
 
     seed: int
@@ -79,6 +106,10 @@ class EpisodeMetrics:
     steps: int
     total_force_n: float
     total_indentation_um: float
+    vision_frames: int | None = None
+    vision_lost_frames: int | None = None
+    mean_tip_error_um: float | None = None
+    mean_polar_error_deg: float | None = None
 
 
 def episode_seeds(seed: int, n: int) -> list[int]:
@@ -229,7 +260,9 @@ class EvalReport:
         """The metrics of DESIGN.md (``cellsim evaluate --json``), keys :data:`SUMMARY_KEYS`.
 
         ``mean_total_force_n`` and ``mean_total_indentation_um`` are over successful episodes
-        only (None when none succeeded); the other means are over all episodes.
+        only (None when none succeeded); the other means are over all episodes. Episodes
+        observed through a vision wrapper add :data:`VISION_SUMMARY_KEYS`: the fraction of
+        frames in which a structure was not found and the frame-weighted mean errors.
         """
         eps = self.episodes
         n = len(eps)
@@ -250,14 +283,43 @@ class EvalReport:
                 math.fsum(e.total_indentation_um for e in wins) / len(wins) if wins else None
             ),
             "episodes": n,
+            **_vision_summary(eps),
         }
 
     def rows(self) -> list[dict[str, Any]]:
-        """One dict per episode (the :class:`EpisodeMetrics` fields), e.g. for a CSV file."""
-        return [asdict(e) for e in self.episodes]
+        """One dict per episode (the :class:`EpisodeMetrics` fields), e.g. for a CSV file.
+
+        The :data:`VISION_FIELDS` columns are left out unless the episodes were observed
+        through a vision wrapper.
+        """
+        keep = any(e.vision_frames is not None for e in self.episodes)
+        return [
+            {k: v for k, v in asdict(e).items() if keep or k not in VISION_FIELDS}
+            for e in self.episodes
+        ]
 
 
-def make_policy_env(policy: Policy, obs_mode: str | None = None, **env_kwargs: Any) -> Any:
+def _vision_summary(eps: Sequence[EpisodeMetrics]) -> dict[str, float]:
+    """The :data:`VISION_SUMMARY_KEYS` of the vision-observed episodes ({} if there are none)."""
+    seen = [e for e in eps if e.vision_frames]
+    if not seen:
+        return {}
+    frames = sum(e.vision_frames for e in seen)
+    return {
+        "vision_failure_rate": sum(e.vision_lost_frames for e in seen) / frames,
+        "mean_tip_error_um": math.fsum(e.mean_tip_error_um * e.vision_frames for e in seen)
+        / frames,
+        "mean_polar_error_deg": math.fsum(e.mean_polar_error_deg * e.vision_frames for e in seen)
+        / frames,
+    }
+
+
+def make_policy_env(
+    policy: Policy,
+    obs_mode: str | None = None,
+    env_wrapper: EnvWrapper | None = None,
+    **env_kwargs: Any,
+) -> Any:
     """The env a policy needs: ``cellsim.make_env(stack=policy.stack, obs_mode=...)``.
 
     Parameters
@@ -266,6 +328,9 @@ def make_policy_env(policy: Policy, obs_mode: str | None = None, **env_kwargs: A
         Supplies ``stack``, the default ``obs_mode`` and, if it has them, ``env_options``.
     obs_mode : str, optional
         Override of the observation (only for policies that ignore it, such as the expert).
+    env_wrapper : callable, optional
+        Applied to the made env (e.g. :class:`calibration.loop.MicrographWrapper`, vision in
+        the loop).
     **env_kwargs
         Further arguments of :class:`cellsim.env.CellRotationEnv`.
     """
@@ -273,11 +338,25 @@ def make_policy_env(policy: Policy, obs_mode: str | None = None, **env_kwargs: A
 
     if "obs_mode" in env_kwargs or "stack" in env_kwargs:
         raise ValueError("env_kwargs must not set obs_mode or stack: the policy decides them")
-    return cellsim.make_env(
+    env = cellsim.make_env(
         stack=policy.stack,
         obs_mode=obs_mode or policy.obs_mode,
         **{**getattr(policy, "env_options", {}), **dict(env_kwargs)},
     )
+    return env if env_wrapper is None else env_wrapper(env)
+
+
+def policy_env(env: Any) -> Any:
+    """What ``policy.act`` gets as its env: a wrapper's ``policy_view``, else ``env.unwrapped``.
+
+    A wrapper that changes what the agent perceives (vision in the loop) exposes a
+    ``policy_view``, an env-like object whose ``world`` is the perceived one, so that scripted
+    policies, which read the world rather than the observation, see only what it sees too.
+    """
+    try:
+        return env.get_wrapper_attr("policy_view")
+    except AttributeError:
+        return env.unwrapped
 
 
 def run_episode(policy: Policy, env: Any, seed: int) -> EpisodeMetrics:
@@ -288,7 +367,8 @@ def run_episode(policy: Policy, env: Any, seed: int) -> EpisodeMetrics:
     policy : Policy
         Reset with :func:`policy_rng` of the seed, then asked for every action.
     env : gymnasium.Env
-        The (possibly wrapped) cell-rotation env; ``policy.act`` gets ``env.unwrapped``.
+        The (possibly wrapped) cell-rotation env; ``policy.act`` gets :func:`policy_env`
+        ``(env)`` (``env.unwrapped`` unless a wrapper gives a ``policy_view``).
     seed : int
         Episode seed.
 
@@ -298,7 +378,7 @@ def run_episode(policy: Policy, env: Any, seed: int) -> EpisodeMetrics:
     """
     obs, info = env.reset(seed=int(seed))
     policy.reset(policy_rng(seed))
-    base = env.unwrapped
+    base = policy_env(env)
     ret = force = indentation = 0.0
     steps = 0
     while True:
@@ -309,6 +389,7 @@ def run_episode(policy: Policy, env: Any, seed: int) -> EpisodeMetrics:
         steps += 1
         if terminated or truncated:
             break
+    vision = info.get("vision") or {}
     return EpisodeMetrics(
         seed=int(seed),
         success=bool(info["is_success"]),
@@ -317,6 +398,10 @@ def run_episode(policy: Policy, env: Any, seed: int) -> EpisodeMetrics:
         steps=steps,
         total_force_n=force,
         total_indentation_um=indentation,
+        vision_frames=vision.get("frames"),
+        vision_lost_frames=vision.get("lost_frames"),
+        mean_tip_error_um=vision.get("mean_tip_error_um"),
+        mean_polar_error_deg=vision.get("mean_polar_error_deg"),
     )
 
 
@@ -326,10 +411,11 @@ def _run_seeds(
     obs_mode: str | None,
     env_kwargs: Mapping[str, Any],
     seeds: Sequence[int],
+    env_wrapper: EnvWrapper | None = None,
 ) -> list[EpisodeMetrics]:
     """Run episodes in this process (the worker function of :func:`evaluate`)."""
     pol = make_policy(policy, **policy_options) if isinstance(policy, str) else policy
-    env = make_policy_env(pol, obs_mode, **env_kwargs)
+    env = make_policy_env(pol, obs_mode, env_wrapper, **env_kwargs)
     try:
         return [run_episode(pol, env, s) for s in seeds]
     finally:
@@ -352,6 +438,7 @@ def evaluate(
     obs_mode: str | None = None,
     progress: bool = False,
     min_start_deg: float = 0.0,
+    env_wrapper: EnvWrapper | None = None,
 ) -> EvalReport:
     """Evaluate a policy on ``episodes`` seeded episodes.
 
@@ -379,6 +466,10 @@ def evaluate(
         If > 0, play only scenes whose polar body starts at least this far from three o'clock
         [deg]: the episodes are :func:`hard_episode_seeds` ``(seed, episodes, min_start_deg)``
         instead of :func:`episode_seeds` ``(seed, episodes)``.
+    env_wrapper : callable, optional
+        ``env_wrapper(env) -> env`` applied to every env made (in every worker: picklable),
+        e.g. :class:`calibration.loop.MicrographWrapper` to observe through a micrograph. The
+        episodes and their seeds are the same with and without it.
 
     Returns
     -------
@@ -402,7 +493,7 @@ def evaluate(
     results: list[EpisodeMetrics] = []
     try:
         if workers == 1 or episodes == 1:
-            env = make_policy_env(probe, obs_mode, **env_kwargs)
+            env = make_policy_env(probe, obs_mode, env_wrapper, **env_kwargs)
             try:
                 for s in seeds:
                     results.append(run_episode(probe, env, s))
@@ -414,7 +505,9 @@ def evaluate(
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 futures = [
-                    pool.submit(_run_seeds, job, policy_options, obs_mode, env_kwargs, chunk)
+                    pool.submit(
+                        _run_seeds, job, policy_options, obs_mode, env_kwargs, chunk, env_wrapper
+                    )
                     for chunk in _chunks(seeds, workers * 4)
                 ]
                 for fut in futures:  # in seed order

@@ -1,182 +1,179 @@
-"""Accuracy and speed of the calibration pipeline on held-out synthetic micrographs.
+r"""Accuracy and speed of the vision pipeline: real hand-labelled micrographs and generated ones.
 
-Generates N synthetic 640x480 images of varied style (hard cases each with probability 0.15:
-polar body near the holding pipette, pipette touching the cell, low contrast) with a seed that the
-U-Net never saw (it was trained with seed 0), runs :func:`calibration.pipeline.detect` on each,
-once per zona method of step 4 (``zona_method=``, :data:`calibration.detect.ZONA_METHODS`), and
-prints a markdown table of median errors against the goals of the calibration issue (the zona
-for both methods, everything else with the default one), a breakdown by hard case, the per-image
-time of the whole pipeline with each zona method (steps 1-5, U-Net included, after one warm-up
-image) and the identification of simulated logs.
+Real images: a folder with ``labels.json`` (see :mod:`calibration.accuracy`; the project's
+development set lives outside the repository, at ``../shared/real-micrographs`` from its root),
+scored with one rule per structure. Generated images: N micrographs of
+:mod:`calibration.synth` (all modalities and species, sizes 300-1600 px) from a seed never used
+while developing. Prints per-image pass/fail for the real set, median and 90th-percentile errors
+for both, the found and false-positive rates, the time per 640x480 image in-process, and
+CartPole-v1 steps/s as the machine's speed anchor. ``--logs N`` also fits the identifiable
+mechanics (the rotation threshold C) to N simulated manipulation logs.
 
 Usage::
 
-    python benchmarks/calibration_accuracy.py --n 200 --seed 2024
+    python benchmarks/calibration_accuracy.py --real ../shared/real-micrographs \
+        --n 200 --seed 2024 [--method auto|classical|learned] [--logs 10]
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import statistics
 import time
+from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
-from calibration.detect import ZONA_METHODS, as_gray, normalise_illumination
+from calibration.accuracy import STRUCTURES, load_labels, score_labelled, synthetic_errors
 from calibration.fit import fit_log, identifiable_combination, simulate_log
-from calibration.pipeline import angle_error_deg, detect
-from calibration.polar_body import _classical
-from calibration.synth import random_style, synthesize
+from calibration.pipeline import detect, load_image
+from calibration.synth import synthesize
 from cellsim.params import SimParams, load_preset
 
-
-def _zona_errors(det, t, method):
-    if det.zona is None:
-        return {}
-    a, b = t["zona"]["axes_px"]
-    return {
-        f"zona_a_pct_{method}": 100 * abs(det.zona.axes_px[0] / a - 1),
-        f"zona_b_pct_{method}": 100 * abs(det.zona.axes_px[1] / b - 1),
-        f"zona_c_um_{method}": math.dist(det.zona.center_px, t["zona"]["center_px"])
-        * t["um_per_px"],
-    }
+SHORT = {"cytoplasm": "cyto", "zona": "zona", "holding_pipette": "hold",
+         "injection_pipette": "tip", "polar_body": "pb"}  # fmt: skip
 
 
-def _label(text, method):
-    return f"{text}, {method}" + (" (default)" if method == ZONA_METHODS[0] else "")
+def _cell(r: dict) -> str:
+    if not r["labelled"]:
+        return "FP" if r["false_positive"] else "-"
+    if not r["found"]:
+        return "MISS"
+    return "ok" if r["pass"] else "BAD"
 
 
-def _errors(det, t):
-    s = t["um_per_px"]
-    e = {}
-    if det.cytoplasm is not None:
-        e["cyto_um"] = math.dist(det.cytoplasm.center_px, t["cytoplasm"]["center_px"]) * s
-    if det.holding_pipette is not None:
-        d = np.abs(np.subtract(det.holding_pipette.bbox_px, t["holding_pipette"]["bbox_px"]))
-        e["hold_um"] = float(d[1:].max()) * s
-    if det.injection_pipette is not None:
-        e["tip_um"] = math.dist(det.injection_pipette.tip_px, t["injection_pipette"]["tip_px"]) * s
-    if det.polar_body is not None:
-        e["pb_deg"] = angle_error_deg(det.polar_body.angle_deg, t["polar_body"]["angle_deg"])
-    return e
+def real_set(folder: Path, method: str) -> None:
+    entries = load_labels(folder)
+    rows, scored = [], []
+    for e in entries:
+        det = detect(load_image(folder / e["local_name"]), e["um_per_px"], method=method)
+        res = score_labelled(det.to_dict(), e)
+        ok = all(r["pass"] is not False for r in res.values())
+        scored.append((res, ok))
+        cells = [_cell(res[k]) for k in STRUCTURES]
+        rows.append([e["local_name"], *cells, "PASS" if ok else "fail"])
+    print(f"\n### Real micrographs ({folder.name}, {len(entries)} images, method {method})\n")
+    print("| image | " + " | ".join(SHORT[k] for k in STRUCTURES) + " | result |")
+    print("|---" * (len(STRUCTURES) + 2) + "|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+
+    def med(key: str, field: str) -> str:
+        v = [abs(res[key][field][0] if isinstance(res[key][field], tuple) else res[key][field])
+             for res, _ in scored if res[key]["labelled"] and res[key]["found"]]  # fmt: skip
+        return "-" if not v else f"{statistics.median(v):.1f}"
+
+    n_pass = sum(ok for _, ok in scored)
+    no_pb = [res for res, _ in scored if not res["polar_body"]["labelled"]]
+    print(
+        f"\npass {n_pass}/{len(entries)}; median errors: cytoplasm centre"
+        f" {med('cytoplasm', 'center_pct')} % of R, radius {med('cytoplasm', 'radius_pct')} %,"
+        f" zona semi-axes {med('zona', 'axes_pct')} %, polar-body angle"
+        f" {med('polar_body', 'angle_deg')}°; polar body reported on"
+        f" {sum(r['polar_body']['false_positive'] for r in no_pb)} of {len(no_pb)} images"
+        " without one"
+    )
+    for key in STRUCTURES:
+        found = [res[key] for res, _ in scored if res[key]["labelled"]]
+        fp = sum(res[key]["false_positive"] for res, _ in scored)
+        print(
+            f"  {key}: found {sum(r['found'] for r in found)}/{len(found)},"
+            f" pass {sum(bool(r['pass']) for r in found)}/{len(found)}, false positives {fp}"
+        )
 
 
-def _med(rows, key):
-    v = [r[key] for r in rows if key in r]
-    return (float(np.median(v)) if v else float("nan")), len(v)
+def _pct(values: list[float], q: float) -> str:
+    return "-" if not values else f"{float(np.percentile(values, q)):.2f}"
+
+
+def generated_set(n: int, seed: int, method: str) -> None:
+    rng = np.random.default_rng(seed)
+    errs: dict[str, list[float]] = {}
+    counts = {k: [0, 0, 0, 0] for k in STRUCTURES}  # true&found, true, false&found, false
+    for _ in range(n):
+        si = synthesize(rng)
+        det = detect(si.image, si.truth["um_per_px"], method=method)
+        for k, v in synthetic_errors(det, si.truth).items():
+            errs.setdefault(k, []).append(v)
+        for k in STRUCTURES:
+            true, found = si.truth.get(k) is not None, getattr(det, k) is not None
+            c = counts[k]
+            c[0 if true else 2] += found
+            c[1 if true else 3] += 1
+    print(f"\n### Generated micrographs ({n} images, seed {seed}, method {method})\n")
+    print("| error | median | 90th pct |\n|---|---|---|")
+    for k, v in errs.items():
+        print(f"| {k} | {_pct(v, 50)} | {_pct(v, 90)} |")
+    print("\n| structure | found where present | reported where absent |\n|---|---|---|")
+    for k, (tf, t, ff, f) in counts.items():
+        print(f"| {k} | {tf}/{t} | {ff}/{f} |")
+
+
+def timing(method: str, repeats: int = 20) -> None:
+    rng = np.random.default_rng(7)
+    images = [synthesize(rng, shape=(480, 640)) for _ in range(4)]
+    detect(images[0].image, images[0].truth["um_per_px"], method=method)  # warm-up
+    times = []
+    for i in range(repeats):
+        si = images[i % len(images)]
+        t0 = time.perf_counter()
+        detect(si.image, si.truth["um_per_px"], method=method)
+        times.append(time.perf_counter() - t0)
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+    t0, steps = time.perf_counter(), 20000
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            env.reset()
+    anchor = steps / (time.perf_counter() - t0)
+    print(
+        f"\nper 640x480 image: median {1000 * statistics.median(times):.0f} ms"
+        f" (CartPole-v1 anchor {anchor:,.0f} steps/s in the same run)"
+    )
+
+
+def identification(n: int, seed: int) -> None:
+    """The identifiable threshold C fitted to simulated manipulation logs (porcine ranges)."""
+    lrng = np.random.default_rng(seed)
+    ranges = load_preset("porcine").ranges
+    rel, rel_geo, covered = [], [], 0
+    for _ in range(n):
+        p = ranges.sample(lrng)
+        log = simulate_log(p, lrng)
+        c = identifiable_combination(p)
+        res = fit_log(log, base=p)
+        rel.append(abs(res.threshold_um2 / c - 1))
+        covered += res.threshold_ci95_um2[0] <= c <= res.threshold_ci95_um2[1]
+        bare = type(log)(log.scene, log.tip_um, log.polar_angle_deg, None, None, log.truth)
+        rel_geo.append(
+            abs(fit_log(bare, base=SimParams().replace(**log.truth)).threshold_um2 / c - 1)
+        )
+    print(f"\n### Identification: {n} simulated logs (porcine ranges)\n")
+    print("| fitted threshold C vs truth | goal | median | max | CI95 covers truth |")
+    print("|---|---|---|---|---|")
+    print(f"| simulator's indentation in the log | ≤ 10% | {100 * np.median(rel):.2f}% |"
+          f" {100 * np.max(rel):.2f}% | {covered}/{n} |")  # fmt: skip
+    print(f"| tip + angle only (contact recomputed) | ≤ 10% | {100 * np.median(rel_geo):.2f}% |"
+          f" {100 * np.max(rel_geo):.2f}% | |")  # fmt: skip
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=200, help="number of images (default: 200)")
-    ap.add_argument("--seed", type=int, default=2024, help="image seed (default: 2024)")
-    ap.add_argument("--logs", type=int, default=10, help="simulated logs to fit (default: 10)")
-    args = ap.parse_args()
-
-    rng = np.random.default_rng(args.seed)
-    images = [synthesize(rng, random_style(rng, 0.15)) for _ in range(args.n)]
-    for m in ZONA_METHODS:  # warm-up: torch import, weights
-        detect(images[0].image, images[0].truth["um_per_px"], zona_method=m)
-    rows, cls_err = [], []
-    times = {m: [] for m in ZONA_METHODS}
-    for si in images:
-        t = si.truth
-        e = {}
-        for m in ZONA_METHODS:  # the default first: the other rows use its detections
-            t0 = time.perf_counter()
-            det_m = detect(si.image, t["um_per_px"], zona_method=m)
-            times[m].append(time.perf_counter() - t0)
-            e.update(_zona_errors(det_m, t, m))
-            if m == ZONA_METHODS[0]:
-                det = det_m
-        e.update(_errors(det, t))
-        e["hard"] = tuple(si.style.hard_cases)
-        rows.append(e)
-        if det.cytoplasm is not None:  # the classical fallback on the same detections
-            n = normalise_illumination(as_gray(si.image), t["um_per_px"])
-            try:
-                pb = _classical(n, t["um_per_px"], det.cytoplasm, det.zona)
-                cls_err.append(angle_error_deg(pb.angle_deg, t["polar_body"]["angle_deg"]))
-            except Exception:  # counted as a miss
-                cls_err.append(float("inf"))
-
-    n = len(rows)
-    pb = [r.get("pb_deg", float("inf")) for r in rows]
-    pb_rate = float(np.mean([p <= 5.0 for p in pb]))
-    cls_rate = float(np.mean([p <= 5.0 for p in cls_err])) if cls_err else float("nan")
-    print(f"### Calibration accuracy: {n} synthetic images, seed {args.seed}\n")
-    print("| quantity | goal | median | p90 | found |")
-    print("|---|---|---|---|---|")
-    spec = [
-        ("cytoplasm centre [µm]", "cyto_um", "≤ 2"),
-        *[(_label("zona semi-major [%]", m), f"zona_a_pct_{m}", "≤ 3") for m in ZONA_METHODS],
-        *[(_label("zona semi-minor [%]", m), f"zona_b_pct_{m}", "≤ 3") for m in ZONA_METHODS],
-        *[(_label("zona centre [µm]", m), f"zona_c_um_{m}", "") for m in ZONA_METHODS],
-        ("holding-pipette edges, worst of 3 [µm]", "hold_um", "≤ 5"),
-        ("injection tip [µm]", "tip_um", "≤ 5"),
-        ("polar-body angle, U-Net [°]", "pb_deg", "≤ 5"),
-    ]
-    for label, key, goal in spec:
-        v = [r[key] for r in rows if key in r]
-        med = np.median(v) if v else float("nan")
-        p90 = np.percentile(v, 90) if v else float("nan")
-        print(f"| {label} | {goal} | {med:.2f} | {p90:.2f} | {len(v)}/{n} |")
-    ce = [c for c in cls_err if math.isfinite(c)]
-    print(
-        f"| polar-body angle, classical fallback [°] | ≤ 5 | {np.median(ce):.2f} |"
-        f" {np.percentile(ce, 90):.2f} | {len(ce)}/{n} |"
-    )
-    print(
-        f"| polar body detected with angle error ≤ 5°, U-Net | ≥ 95% | {100 * pb_rate:.1f}% | | |"
-    )
-    print(f"| same, classical fallback | | {100 * cls_rate:.1f}% | | |")
-    for m in ZONA_METHODS:
-        ms = 1000 * np.asarray(times[m])
-        print(
-            f"| {_label('whole pipeline per 640×480 image [ms]', m)} | ≤ 50 |"
-            f" {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | |"
-        )
-
-    zona_cols = "".join(f" zona a [%], {m} |" for m in ZONA_METHODS)
-    print(f"\n| hard case | images | cytoplasm [µm] | tip [µm] |{zona_cols} PB ≤ 5° |")
-    print("|---|---|---|---|" + "---|" * len(ZONA_METHODS) + "---|")
-    for case in ("none", "pb_near_holding", "touching", "low_contrast"):
-        sel = [r for r in rows if (not r["hard"] if case == "none" else case in r["hard"])]
-        if not sel:
-            continue
-        rate = np.mean([r.get("pb_deg", float("inf")) <= 5.0 for r in sel])
-        zona = "".join(f" {_med(sel, f'zona_a_pct_{m}')[0]:.2f} |" for m in ZONA_METHODS)
-        print(
-            f"| {case} | {len(sel)} | {_med(sel, 'cyto_um')[0]:.2f} | {_med(sel, 'tip_um')[0]:.2f}"
-            f" |{zona} {100 * rate:.0f}% |"
-        )
-
-    if args.logs:
-        lrng = np.random.default_rng(args.seed)
-        ranges = load_preset("porcine").ranges
-        rel, rel_geo, covered = [], [], 0
-        for _ in range(args.logs):
-            p = ranges.sample(lrng)
-            log = simulate_log(p, lrng)
-            c = identifiable_combination(p)
-            res = fit_log(log, base=p)
-            rel.append(abs(res.threshold_um2 / c - 1))
-            covered += res.threshold_ci95_um2[0] <= c <= res.threshold_ci95_um2[1]
-            bare = type(log)(log.scene, log.tip_um, log.polar_angle_deg, None, None, log.truth)
-            rel_geo.append(
-                abs(fit_log(bare, base=SimParams().replace(**log.truth)).threshold_um2 / c - 1)
-            )
-        print(f"\n### Identification: {args.logs} simulated logs (porcine ranges)\n")
-        print("| fitted threshold C vs truth | goal | median | max | CI95 covers truth |")
-        print("|---|---|---|---|---|")
-        print(
-            f"| simulator's indentation in the log | ≤ 10% | {100 * np.median(rel):.2f}% |"
-            f" {100 * np.max(rel):.2f}% | {covered}/{args.logs} |"
-        )
-        print(
-            f"| tip + angle only (contact recomputed) | ≤ 10% | {100 * np.median(rel_geo):.2f}% |"
-            f" {100 * np.max(rel_geo):.2f}% | |"
-        )
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--real", type=Path, default=None, help="folder with labels.json")
+    ap.add_argument("--n", type=int, default=200, help="generated images (default: 200)")
+    ap.add_argument("--seed", type=int, default=2024, help="seed of the generated set")
+    ap.add_argument("--method", default="auto", choices=("auto", "classical", "learned"))
+    ap.add_argument("--logs", type=int, default=0, help="simulated logs to identify (default: 0)")
+    a = ap.parse_args()
+    if a.real is not None:
+        real_set(a.real, a.method)
+    if a.n > 0:
+        generated_set(a.n, a.seed, a.method)
+    timing(a.method)
+    if a.logs > 0:
+        identification(a.logs, a.seed)
 
 
 if __name__ == "__main__":

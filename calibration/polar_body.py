@@ -1,66 +1,69 @@
-"""Polar-body detection (Fig. 3, step 5): a small U-Net on the cell's ROI, and a classical fallback.
+"""Polar-body detection (Fig. 3, step 5) on real micrographs: a compact anomaly in the annulus.
 
-The paper uses an improved U-Net on the ROI of the cell [Fig. 3(n)], then binarisation and
-non-maximum suppression of its output [Fig. 3(o)] to get the polar body's contour, centre and
-radius [Fig. 3(p)]. Here:
+The polar body is a small (8-25 µm) flattened body in the perivitelline space, between the
+cytoplasm's edge and the zona; it can be sharp or out of focus (a bright ring), bright or dark,
+granular, or projected over the edge of the cytoplasm. What all its appearances share is that
+they break the rotational symmetry of the cell: everything else there (the oolemma, the
+perivitelline space, the zona, the cytoplasm's granular texture) looks about the same in every
+direction. :func:`find_polar_body`
 
-* :class:`PolarBodyUNet` is a three-level U-Net (8-16-32 channels, about 30 k weights) on a
-  64 x 64 ROI centred on the zona and 2.3 zona semi-major axes wide, illumination-normalised;
-* :func:`train_polar_body_unet` trains it on crops of the synthetic generator
-  (:mod:`calibration.synth`); the weights shipped in ``calibration/weights/polar_body_unet.pt`` are
-  reproduced by ``cellsim calibrate train-polar-body --n 700 --epochs 10 --seed 0``;
-* :func:`detect_polar_body` binarises the U-Net's probability map at 0.5, keeps the strongest
-  component (non-maximum suppression of the others) and returns its probability-weighted centre,
-  its area-equivalent radius and its angle about the cell (zona) centre;
-* :func:`detect_polar_body_classical` needs no torch: the polar body is the only dark object in
-  the perivitelline space, the thin clear band just outside the cytoplasm; the darkest direction
-  in that band, with its angular width and radial extent, gives the centre and radius.
+1. unwraps the annulus ``ρ ∈ [0.5 R, zona + 6 µm]`` around the cytoplasm centre into a polar
+   image on a 1 µm radial grid and 1° angular grid (pixels under the pipettes are left out);
+2. removes the rings: per radius, a running median over ±45° (so that a slightly off-centre or
+   oval cytoplasm, and an illumination gradient, cancel too) and divides by the robust spread of
+   that radius over all angles;
+3. clips the residual to ±:data:`CLIP` (a polar body is many moderately odd samples, dust a few
+   extreme ones) and filters it with differences of Gaussians at the polar body's scales
+   (:data:`SIGMA_UM`): a bright or dark body, or the bright ring of an out-of-focus one, gives a
+   strong response of either sign, normalised per radius by its robust spread over angles;
+4. takes, per direction, the strongest anomaly whose centre can hold a polar body
+   (``ρ ∈ [0.55 R, R + 0.7 (zona - R)]``) and is compact along the radius (a needle or a
+   pipette edge crosses the whole annulus);
+5. scores the best direction against the robust spread of that profile over all angles: the
+   polar body is reported only when it stands out (:data:`Z_MIN` robust standard deviations).
 
-Angles are in the world convention (degrees, counter-clockwise from three o'clock, y up).
+Angles are in the world convention (degrees, counter-clockwise from three o'clock, y up) and
+about the *cytoplasm* centre.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calibration.detect import (
-    Cytoplasm,
-    DetectionError,
-    Zona,
-    as_gray,
-    normalise_illumination,
-)
-from cellsim.errors import CellsimError
+from calibration.detect import Cytoplasm, DetectionError, Zona, as_gray
 
 __all__ = [
-    "ROI_PX",
-    "ROI_SCALE",
+    "PB_RADIUS_UM",
+    "Z_MIN",
     "PolarBody",
-    "PolarBodyUNet",
-    "default_weights_path",
     "detect_polar_body",
-    "detect_polar_body_classical",
-    "load_polar_body_unet",
-    "roi_transform",
-    "train_polar_body_unet",
+    "find_polar_body",
 ]
 
-ROI_PX = 64
-"""Side of the U-Net's input ROI [px]."""
+CLIP = 3.0
+"""Residuals are clipped to ±CLIP robust sd: a polar body is many moderately odd samples, not a
+few extreme ones (dust)."""
 
-ROI_SCALE = 2.3
-"""Side of the ROI in units of the zona's semi-major axis."""
+N_THETA = 360
+"""Angular samples of the polar image (1° each)."""
 
-WEIGHTS_FORMAT = "cellsim-polar-body-unet/1"
-"""Format tag stored with the shipped weights."""
+DR_UM = 1.0
+"""Radial step of the polar image [µm]."""
+
+PB_RADIUS_UM = (4.0, 12.5)
+"""Range of the polar body's radius [µm] (diameter 8-25 µm)."""
+
+Z_MIN = 5.0
+"""Detection threshold: robust standard deviations of the anomaly above its angular median."""
+
+BG_HALF_WINDOW_DEG = 45
+"""Half-width of the running angular median that removes the rings [deg]."""
 
 
 @dataclass(frozen=True)
@@ -74,18 +77,19 @@ class PolarBody:
     radius_px : float
         Radius [px].
     angle_deg : float
-        Direction of the centre from the cell (zona) centre [deg], world convention, (-180, 180].
+        Direction of the centre from the *cytoplasm* centre [deg], world convention (CCW from +x,
+        y up), in (-180, 180].
     score : float
-        Detection confidence in [0, 1] (U-Net: peak probability; classical: contrast ratio).
+        Detection confidence in [0, 1]; 0.5 at the threshold :data:`Z_MIN`.
     method : str
-        ``"unet"`` or ``"classical"``.
+        ``"annulus"``, the only method.
     """
 
     center_px: tuple[float, float]
     radius_px: float
     angle_deg: float
     score: float = 1.0
-    method: str = "unet"
+    method: str = "annulus"
 
     def to_dict(self) -> dict[str, Any]:
         """Detection-JSON mapping (``center_px``, ``radius_px``, ``angle_deg``, ...)."""
@@ -104,282 +108,318 @@ def _world_angle_deg(dx_px: float, dy_px: float) -> float:
     return 180.0 if a == -180.0 else a
 
 
-# --------------------------------------------------------------------------------------------
-# classical fallback
-
-
-def detect_polar_body_classical(
-    image: NDArray[Any], um_per_px: float, cytoplasm: Cytoplasm, zona: Zona | None = None
-) -> PolarBody:
-    """Find the polar body without a network: the darkest spot of the perivitelline space.
+def _zona_radius_px(cyto: Cytoplasm, zona: Zona | None, theta: NDArray[np.float64]) -> NDArray:
+    """Distance from the cytoplasm centre to the zona's outer edge along each world angle [px].
 
     Parameters
     ----------
-    image : ndarray, shape (H, W) or (H, W, 3)
-        Bright-field micrograph.
+    cyto : Cytoplasm
+        The cytoplasm (the rays' origin).
+    zona : Zona or None
+        The zona's outer ellipse; without it a circle 1.3 times the cytoplasm stands in.
+    theta : ndarray
+        World angles of the rays [rad].
+
+    Returns
+    -------
+    ndarray
+        Distances [px], at least 1.05 cytoplasm radii.
+    """
+    rc = cyto.radius_px
+    if zona is None:
+        return np.full(theta.shape, 1.3 * rc)
+    a, b = (max(float(v), 1.0) for v in zona.axes_px)
+    phi = math.radians(zona.angle_deg)
+    # cytoplasm centre relative to the zona's, world frame (y up), in the ellipse's axes
+    dx = cyto.center_px[0] - zona.center_px[0]
+    dy = -(cyto.center_px[1] - zona.center_px[1])
+    p1, p2 = dx * math.cos(phi) + dy * math.sin(phi), -dx * math.sin(phi) + dy * math.cos(phi)
+    u1, u2 = np.cos(theta - phi), np.sin(theta - phi)
+    qa = (u1 / a) ** 2 + (u2 / b) ** 2
+    qb = 2.0 * (p1 * u1 / a**2 + p2 * u2 / b**2)
+    qc = (p1 / a) ** 2 + (p2 / b) ** 2 - 1.0
+    disc = np.maximum(qb**2 - 4.0 * qa * qc, 0.0)
+    t = (-qb + np.sqrt(disc)) / (2.0 * qa)
+    return np.maximum(t, 1.05 * rc)
+
+
+def _unwrap(
+    gray: NDArray[np.float32],
+    s: float,
+    cyto: Cytoplasm,
+    rho_max_px: float,
+    exclude: NDArray[np.bool_] | None,
+) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
+    """Polar image of the annulus around the cytoplasm centre.
+
+    Parameters
+    ----------
+    gray : ndarray of float32, shape (H, W)
+        The image.
+    s : float
+        Scale [µm / px].
+    cyto : Cytoplasm
+        Centre of the unwrapping; its radius sets the inner edge (0.5 R).
+    rho_max_px : float
+        Outer edge [px].
+    exclude : ndarray of bool, optional
+        Pixels to leave out (the pipettes).
+
+    Returns
+    -------
+    polar : ndarray of float32, shape (N_THETA, n_rho)
+        Row i is the world angle i°, column j the radius ``rho_px[j]``; NaN outside the image and
+        on excluded pixels.
+    rho_px : ndarray
+        Radii of the columns [px].
+    """
+    cx, cy = cyto.center_px
+    rho = np.arange(0.5 * cyto.radius_px, rho_max_px, DR_UM / s)
+    theta = np.deg2rad(np.arange(N_THETA) * (360.0 / N_THETA))
+    mx = (cx + np.cos(theta)[:, None] * rho[None, :]).astype(np.float32)
+    my = (cy - np.sin(theta)[:, None] * rho[None, :]).astype(np.float32)
+    sigma = 0.6 * DR_UM / s
+    img = cv2.GaussianBlur(gray, (0, 0), sigma) if sigma > 0.6 else gray
+    polar = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    h, w = gray.shape
+    bad = (mx < 0) | (my < 0) | (mx > w - 1) | (my > h - 1)
+    if exclude is not None:
+        ex = np.asarray(exclude, dtype=np.uint8)
+        k = 2 * round(4.0 / s) + 1
+        ex = cv2.dilate(ex, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        bad |= cv2.remap(ex, mx, my, cv2.INTER_NEAREST, borderValue=0) > 0
+    polar[bad] = np.nan
+    return polar, rho
+
+
+def _ring_residual(polar: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Remove the rings: running angular median per radius, robust z-score per radius.
+
+    Parameters
+    ----------
+    polar : ndarray of float32, shape (N_THETA, n_rho)
+        Polar image, NaN where invalid.
+
+    Returns
+    -------
+    ndarray of float32, shape (N_THETA, n_rho)
+        Residual in robust standard deviations of its radius; NaN where invalid.
+    """
+    step = 10
+    centres = np.arange(0, N_THETA, step)
+    win = np.arange(-BG_HALF_WINDOW_DEG, BG_HALF_WINDOW_DEG + 1)
+    idx = (centres[:, None] + win[None, :]) % N_THETA
+    med = _nanmedian(polar[idx], axis=1)  # (n_centres, n_rho)
+    med = np.where(np.isnan(med), _nanmedian(polar, axis=0), med)
+    # circular linear interpolation back to every degree
+    k = np.arange(N_THETA)
+    i0 = k // step
+    f = ((k % step) / step)[:, None]
+    bg = (1.0 - f) * med[i0 % len(centres)] + f * med[(i0 + 1) % len(centres)]
+    res = polar - bg
+    mad = 1.4826 * _nanmedian(np.abs(res), axis=0)
+    floor = 0.3 * float(_nanmedian(mad, axis=0)) + 1e-6
+    floor = floor if math.isfinite(floor) else 1.0
+    return (res / np.maximum(np.nan_to_num(mad, nan=floor), floor)).astype(np.float32)
+
+
+def _nanmedian(a: NDArray[np.float32], axis: int) -> NDArray[np.float32]:
+    """Median along ``axis`` ignoring NaN (NaN where all are NaN); faster than numpy's for this."""
+    srt = np.sort(a, axis=axis)  # NaN sort last
+    n = np.isfinite(a).sum(axis=axis, keepdims=True)
+    lo = np.take_along_axis(srt, np.maximum((n - 1) // 2, 0), axis=axis)
+    hi = np.take_along_axis(srt, np.maximum(n // 2, 0), axis=axis)
+    out = np.squeeze(0.5 * (lo + hi), axis=axis)
+    return np.where(np.squeeze(n, axis=axis) > 0, out, np.nan).astype(np.float32)
+
+
+def _smooth(a: NDArray[np.float32], sig_theta: float, sig_rho: float) -> NDArray[np.float32]:
+    """Gaussian smoothing of a polar image, circular in angle (rows), reflected in radius."""
+    pad = math.ceil(3.0 * sig_theta) + 1
+    wrapped = np.concatenate([a[-pad:], a, a[:pad]], axis=0)
+    out = cv2.GaussianBlur(wrapped, (0, 0), sigmaX=sig_rho, sigmaY=sig_theta)
+    return out[pad:-pad]
+
+
+def _robust_z(a: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Per radius (column): (value - median over angles) / robust spread over angles."""
+    med = np.median(a, axis=0)
+    mad = 1.4826 * np.median(np.abs(a - med), axis=0)
+    return ((a - med) / np.maximum(mad, 1e-3 * (float(np.median(mad)) + 1e-6))).astype(np.float32)
+
+
+def _anomaly(z: NDArray[np.float32], sig_theta: float, sig_rho: float) -> NDArray[np.float32]:
+    """Blob response of the ring residual at one scale, in robust units per radius.
+
+    Parameters
+    ----------
+    z : ndarray of float32, shape (N_THETA, n_rho)
+        Ring residual (:func:`_ring_residual`), NaN where invalid.
+    sig_theta, sig_rho : float
+        Inner scale of the difference of Gaussians, in angular and radial samples.
+
+    Returns
+    -------
+    ndarray of float32, shape (N_THETA, n_rho)
+        ``|DoG|`` of the clipped residual (inner scale ``sig``, outer ``1.6 sig``) as a per-radius
+        robust z-score; 0 where mostly invalid.
+    """
+    w = np.isfinite(z).astype(np.float32)
+    z0 = np.where(w > 0, np.clip(z, -CLIP, CLIP), 0.0).astype(np.float32)
+    ws = _smooth(w, sig_theta, sig_rho)
+    wl = _smooth(w, 1.6 * sig_theta, 1.6 * sig_rho)
+    inner = _smooth(z0 * w, sig_theta, sig_rho) / np.maximum(ws, 1e-3)
+    outer = _smooth(z0 * w, 1.6 * sig_theta, 1.6 * sig_rho) / np.maximum(wl, 1e-3)
+    a = np.abs(_robust_z(inner - outer))
+    a[ws < 0.5] = 0.0
+    return a
+
+
+SIGMA_UM = (2.0, 3.0, 4.5)
+"""Inner scales of the difference-of-Gaussians blob filter [µm] (outer: 1.6 times), about the
+radius / sqrt(2) of small, middle and large polar bodies."""
+
+COMPACT_UM = 14.0
+"""Radial distance beyond which a polar body's anomaly has faded [µm]: a structure that is as
+anomalous both that far inside and that far outside (a needle, a pipette) is not a polar body."""
+
+
+def _anomaly_map(z: NDArray[np.float32], s: float, rc_px: float) -> NDArray[np.float32]:
+    """Strongest anomaly over the scales :data:`SIGMA_UM`, minus its radial non-compactness."""
+    arc_um = rc_px * s * 2.0 * math.pi / N_THETA
+    a = np.max([_anomaly(z, sg / arc_um, sg / DR_UM) for sg in SIGMA_UM], axis=0)
+    # a radially long structure: anomalous on both sides beyond COMPACT_UM
+    n = a.shape[1]
+    k = round(COMPACT_UM / DR_UM)
+    if n <= 2 * k:
+        return a
+    cum_in = np.maximum.accumulate(a, axis=1)
+    cum_out = np.maximum.accumulate(a[:, ::-1], axis=1)[:, ::-1]
+    inner = np.zeros_like(a)
+    outer = np.zeros_like(a)
+    inner[:, k:] = cum_in[:, :-k]
+    outer[:, :-k] = cum_out[:, k:]
+    return a - np.minimum(inner, outer)
+
+
+def find_polar_body(
+    gray: NDArray[np.float32],
+    um_per_px: float,
+    cyto: Cytoplasm,
+    zona: Zona | None,
+    exclude: NDArray[np.bool_] | None = None,
+) -> PolarBody:
+    """Find the polar body: the most compact anomaly of the annulus around the cytoplasm.
+
+    Parameters
+    ----------
+    gray : ndarray of float32, shape (H, W)
+        The whole image, grey in [0, 255] (any affine scale works: the evidence is relative).
     um_per_px : float
         Scale [µm / px].
-    cytoplasm : Cytoplasm
-        Result of step 1.
-    zona : Zona, optional
-        Result of step 4; its centre is the cell centre for the angle (else the cytoplasm's).
+    cyto : Cytoplasm
+        The cytoplasm (step 1); its centre is the centre of the unwrapping and of the angle.
+    zona : Zona or None
+        The zona's outer edge (step 4), the outer limit of the search; without it a circle 1.3
+        times the cytoplasm stands in.
+    exclude : ndarray of bool, shape (H, W), optional
+        Pixels covered by the pipettes, ignored.
 
     Returns
     -------
     PolarBody
+        Centre, radius, angle about the cytoplasm centre and confidence (``score`` 0.5 at the
+        threshold, towards 1 for a clear body).
 
     Raises
     ------
     DetectionError
-        If no dark spot stands out in the perivitelline space.
+        ``"polar body not found: ..."`` when no direction stands out enough.
+    ValueError
+        On a bad scale, cytoplasm or image.
     """
-    n = normalise_illumination(as_gray(image), um_per_px)
-    return _classical(n, um_per_px, cytoplasm, zona)
-
-
-def _classical(n: NDArray[np.float32], s: float, cyto: Cytoplasm, zona: Zona | None) -> PolarBody:
-    ccx, ccy = cyto.center_px
-    rc = cyto.radius_px
-    n_theta = 360
-    r_max = rc + 30.0 / s
-    n_r = math.ceil(r_max)
-    sm = cv2.GaussianBlur(n, (0, 0), 0.8)
-    polar = cv2.warpPolar(
-        sm, (n_r, n_theta), (ccx, ccy), float(n_r), cv2.WARP_POLAR_LINEAR | cv2.INTER_LINEAR
-    )
-    # the perivitelline band, 1-2.5 µm outside the cytoplasm
-    j0, j1 = int(rc + 1.0 / s), math.ceil(rc + 2.5 / s) + 1
-    band = polar[:, j0:j1].mean(axis=1)
-    dark = 1.0 - band
-    wrap = np.r_[dark[-10:], dark, dark[:10]]
-    dark = np.convolve(wrap, np.ones(3) / 3.0, mode="same")[10:-10]
-    base = float(np.median(dark))
-    k = int(np.argmax(dark))
-    peak = float(dark[k] - base)
-    inside = float(1.0 - np.median(polar[:, int(0.3 * rc) : int(0.8 * rc)]))
-    score = peak / max(inside, 1e-3)
-    if score < 0.25 or peak < 0.03:
+    s = float(um_per_px)
+    g = np.asarray(gray, dtype=np.float32)
+    if g.ndim != 2 or min(g.shape) < 16 or not s > 0 or not cyto.radius_px * s > 5.0:
+        raise ValueError("find_polar_body: expected a 2-D image, um_per_px > 0, a cytoplasm > 5 µm")
+    theta = np.deg2rad(np.arange(N_THETA) * (360.0 / N_THETA))
+    rc = float(cyto.radius_px)
+    zr = _zona_radius_px(cyto, zona, theta)
+    polar, rho = _unwrap(g, s, cyto, float(zr.max()) + 6.0 / s, exclude)
+    if np.isnan(polar).mean() > 0.7:
+        raise DetectionError("polar body not found: the annulus is mostly outside the image")
+    a = _anomaly_map(_ring_residual(polar), s, rc)
+    band = (rho[None, :] >= 0.55 * rc) & (rho[None, :] <= (rc + 0.7 * (zr - rc))[:, None])
+    a = np.where(band & np.isfinite(polar), a, -np.inf)
+    prof = a.max(axis=1)
+    ok = np.isfinite(prof)
+    if ok.mean() < 0.5:
+        raise DetectionError("polar body not found: less than half of the annulus is visible")
+    med = float(np.median(prof[ok]))
+    spread = 1.4826 * float(np.median(np.abs(prof[ok] - med))) + 1e-6
+    i = int(np.argmax(np.where(ok, prof, -np.inf)))
+    zpk = (float(prof[i]) - med) / spread
+    if zpk < Z_MIN:
         raise DetectionError(
-            "polar body not found: no dark spot in the perivitelline space around the cytoplasm"
+            f"polar body not found: no compact anomaly in the perivitelline space"
+            f" ({zpk:.1f} < {Z_MIN:.0f} robust sd)"
         )
-    # the run of directions darker than half the peak, and its weighted centre
-    half = base + 0.5 * peak
-    lo = k
-    while dark[(lo - 1) % n_theta] > half and k - lo < n_theta // 4:
-        lo -= 1
-    hi = k
-    while dark[(hi + 1) % n_theta] > half and hi - k < n_theta // 4:
-        hi += 1
-    idx = np.arange(lo, hi + 1)
-    wts = dark[idx % n_theta] - half
-    theta = np.deg2rad(idx * (360.0 / n_theta))
-    t_img = math.atan2(float((wts * np.sin(theta)).sum()), float((wts * np.cos(theta)).sum()))
-    width = (hi - lo + 1) * (2 * math.pi / n_theta)
-    rho = 0.5 * (j0 + j1)
-    # radial extent along the peak direction: the outer edge of the dark polar body
-    ray = polar[round(math.degrees(t_img) % 360.0) % n_theta]
-    thr = 1.0 - (base + 0.5 * peak)
-    r_out = float(j1)
-    for j in range(j1, min(n_r, int(rc + 25.0 / s))):
-        if ray[j] > thr:
-            r_out = float(j)
-            break
-    # a circle of radius r centred at r_out - r spans ±width/2 at the band radius rho:
-    # rho² + (r_out - r)² - r² = 2 rho (r_out - r) cos(width / 2), linear in r
-    cb = math.cos(0.5 * width)
-    den = 2.0 * (r_out - rho * cb)
-    r_pb = (rho**2 + r_out**2 - 2.0 * rho * r_out * cb) / den if den > 0 else 0.0
-    r_pb = float(np.clip(r_pb, 3.0 / s, 15.0 / s))
-    d = max(r_out - r_pb, rc - r_pb)
-    px = ccx + d * math.cos(t_img)
-    py = ccy + d * math.sin(t_img)
-    cx, cy = zona.center_px if zona is not None else cyto.center_px
+    return _refine(a, i, int(np.argmax(a[i])), rho, s, cyto, zpk)
+
+
+def _refine(
+    a: NDArray[np.float32],
+    i: int,
+    j: int,
+    rho: NDArray[np.float64],
+    s: float,
+    cyto: Cytoplasm,
+    zpk: float,
+) -> PolarBody:
+    """Centre and radius from the anomaly's peak region; the confidence from its z-score.
+
+    Parameters
+    ----------
+    a : ndarray of float32, shape (N_THETA, n_rho)
+        Anomaly map (``-inf`` outside the search band).
+    i, j : int
+        Peak (angle row, radius column).
+    rho : ndarray
+        Radii of the columns [px].
+    s : float
+        Scale [µm / px].
+    cyto : Cytoplasm
+        Centre of the polar image.
+    zpk : float
+        Peak z-score over the angular profile.
+
+    Returns
+    -------
+    PolarBody
+    """
+    peak = float(a[i, j])
+    half_t = math.ceil(math.degrees(PB_RADIUS_UM[1] * 1.5 / (s * rho[j])))
+    rows = np.arange(i - half_t, i + half_t + 1)
+    k = round(PB_RADIUS_UM[1] * 1.5 / DR_UM)
+    cols = np.arange(max(j - k, 0), min(j + k + 1, a.shape[1]))
+    win = a[rows[:, None] % N_THETA, cols[None, :]]
+    w = np.maximum(np.nan_to_num(win - 0.5 * peak, neginf=0.0), 0.0)
+    tt = np.deg2rad(rows * (360.0 / N_THETA))[:, None]
+    rr = rho[cols][None, :]
+    x = float((w * rr * np.cos(tt)).sum() / w.sum())
+    y = float((w * rr * np.sin(tt)).sum() / w.sum())
+    # area of the half-peak region [µm²], minus the smoothing's blur
+    area = float((w > 0).sum()) * DR_UM * (s * rho[j] * math.pi / 180.0)
+    r_um = math.sqrt(max(area / math.pi - SIGMA_UM[0] ** 2, 0.0))
+    r_um = float(np.clip(r_um, *PB_RADIUS_UM))
+    cx, cy = cyto.center_px
     return PolarBody(
-        center_px=(float(px), float(py)),
-        radius_px=float(r_pb),
-        angle_deg=_world_angle_deg(px - cx, py - cy),
-        score=float(min(score, 1.0)),
-        method="classical",
+        center_px=(cx + x, cy - y),
+        radius_px=r_um / s,
+        angle_deg=_world_angle_deg(x, -y),
+        score=float(zpk / (zpk + Z_MIN)),
+        method="annulus",
     )
-
-
-# --------------------------------------------------------------------------------------------
-# U-Net
-
-
-def _torch() -> Any:
-    from cellsim.errors import require
-
-    return require("torch", "calibration")
-
-
-def _build_unet(channels: tuple[int, int, int] = (8, 16, 32)) -> Any:
-    torch = _torch()
-    nn = torch.nn
-
-    def block(cin: int, cout: int) -> Any:
-        return nn.Sequential(
-            nn.Conv2d(cin, cout, 3, padding=1),
-            nn.BatchNorm2d(cout),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(cout, cout, 3, padding=1),
-            nn.BatchNorm2d(cout),
-            nn.ReLU(inplace=True),
-        )
-
-    c1, c2, c3 = channels
-
-    class _UNet(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.enc1 = block(1, c1)
-            self.enc2 = block(c1, c2)
-            self.mid = block(c2, c3)
-            self.up2 = nn.ConvTranspose2d(c3, c2, 2, stride=2)
-            self.dec2 = block(2 * c2, c2)
-            self.up1 = nn.ConvTranspose2d(c2, c1, 2, stride=2)
-            self.dec1 = block(2 * c1, c1)
-            self.head = nn.Conv2d(c1, 1, 1)
-            self.pool = nn.MaxPool2d(2)
-
-        def forward(self, x: Any) -> Any:
-            e1 = self.enc1(x)
-            e2 = self.enc2(self.pool(e1))
-            m = self.mid(self.pool(e2))
-            d2 = self.dec2(torch.cat([self.up2(m), e2], dim=1))
-            d1 = self.dec1(torch.cat([self.up1(d2), e1], dim=1))
-            return self.head(d1)
-
-    return _UNet()
-
-
-class PolarBodyUNet:
-    """A trained polar-body U-Net with its preprocessing (ROI extraction and normalisation).
-
-    Parameters
-    ----------
-    model : torch.nn.Module
-        The network; maps (N, 1, ROI_PX, ROI_PX) normalised ROIs to logits of the same shape.
-    meta : dict
-        Training metadata stored with the weights.
-    """
-
-    def __init__(self, model: Any, meta: dict[str, Any] | None = None) -> None:
-        self.model = model.eval()
-        self.meta = dict(meta or {})
-
-    def predict(self, roi: NDArray[np.float32]) -> NDArray[np.float32]:
-        """Polar-body probability of every ROI pixel.
-
-        Parameters
-        ----------
-        roi : ndarray of float32, shape (ROI_PX, ROI_PX)
-            Normalised ROI (see :func:`roi_transform`).
-
-        Returns
-        -------
-        ndarray of float32, shape (ROI_PX, ROI_PX)
-            Probabilities in [0, 1].
-        """
-        torch = _torch()
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # a 64 x 64 ROI: more threads only add overhead
-        try:
-            with torch.inference_mode():
-                x = torch.from_numpy(np.ascontiguousarray(roi, dtype=np.float32))[None, None]
-                return torch.sigmoid(self.model(x))[0, 0].numpy()
-        finally:
-            torch.set_num_threads(threads)
-
-
-def default_weights_path() -> Path:
-    """Path of the shipped weights (which may be absent in a source tree)."""
-    return Path(str(resources.files("calibration") / "weights" / "polar_body_unet.pt"))
-
-
-_CACHE: dict[str, PolarBodyUNet] = {}
-
-
-def load_polar_body_unet(path: str | Path | None = None) -> PolarBodyUNet | None:
-    """Load U-Net weights; None when the default weights are absent (or torch is missing).
-
-    Parameters
-    ----------
-    path : path-like, optional
-        A weights file written by :func:`train_polar_body_unet`; default: the shipped weights.
-
-    Returns
-    -------
-    PolarBodyUNet or None
-
-    Raises
-    ------
-    CellsimError
-        If an explicitly given file is missing or is not a polar-body weights file.
-    """
-    explicit = path is not None
-    p = Path(path) if explicit else default_weights_path()
-    key = str(p.resolve()) if p.exists() else str(p)
-    if key in _CACHE:
-        return _CACHE[key]
-    if not p.is_file():
-        if explicit:
-            raise CellsimError(f"polar-body weights {str(p)!r} not found")
-        return None
-    try:
-        torch = _torch()
-    except ImportError:
-        if explicit:
-            raise
-        return None
-    try:
-        data = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a corrupt file
-        raise CellsimError(
-            f"polar-body weights {str(p)!r} cannot be read: {type(exc).__name__}"
-        ) from None
-    if not isinstance(data, dict) or data.get("format") != WEIGHTS_FORMAT:
-        raise CellsimError(f"{str(p)!r} is not a polar-body weights file ({WEIGHTS_FORMAT})")
-    model = _build_unet(tuple(data["channels"]))
-    model.load_state_dict(data["state_dict"])
-    net = PolarBodyUNet(model, data.get("meta", {}))
-    _CACHE[key] = net
-    return net
-
-
-def roi_transform(center_px: tuple[float, float], semi_major_px: float) -> NDArray[np.float64]:
-    """Affine map (2 x 3) from image pixels to ROI pixels.
-
-    Parameters
-    ----------
-    center_px : tuple of float
-        ROI centre in the image (x, y) [px], the zona centre.
-    semi_major_px : float
-        Zona semi-major axis [px]; the ROI is :data:`ROI_SCALE` of it wide.
-
-    Returns
-    -------
-    ndarray, shape (2, 3)
-        ``roi = M @ [x, y, 1]``.
-    """
-    side = ROI_SCALE * semi_major_px
-    k = ROI_PX / side
-    cx, cy = center_px
-    c = (ROI_PX - 1) / 2.0
-    return np.array([[k, 0.0, c - k * cx], [0.0, k, c - k * cy]])
-
-
-def _extract_roi(n: NDArray[np.float32], m: NDArray[np.float64]) -> NDArray[np.float32]:
-    roi = cv2.warpAffine(
-        n,
-        m,
-        (ROI_PX, ROI_PX),
-        flags=cv2.INTER_AREA if m[0, 0] < 1 else cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    med = float(np.median(roi))
-    sd = float(roi.std()) + 1e-3
-    return ((roi - med) / sd).astype(np.float32)
 
 
 def detect_polar_body(
@@ -387,28 +427,22 @@ def detect_polar_body(
     um_per_px: float,
     cytoplasm: Cytoplasm,
     zona: Zona | None = None,
-    *,
-    method: str = "auto",
-    weights: str | Path | None = None,
+    exclude: NDArray[np.bool_] | None = None,
 ) -> PolarBody:
-    """Find the polar body (step 5): U-Net, binarisation and non-maximum suppression.
+    """Find the polar body (step 5) in a micrograph of any type: :func:`find_polar_body`.
 
     Parameters
     ----------
     image : ndarray, shape (H, W) or (H, W, 3)
-        Bright-field micrograph.
+        Micrograph (grey or BGR; uint8, uint16 or float).
     um_per_px : float
         Scale [µm / px].
     cytoplasm : Cytoplasm
         Result of step 1.
     zona : Zona, optional
-        Result of step 4 (the ROI and the angle's centre); without it a circle 1.3 times the
-        cytoplasm stands in.
-    method : {"auto", "unet", "classical"}, default "auto"
-        ``auto`` uses the U-Net when its weights load and the classical method otherwise or
-        when the U-Net finds nothing.
-    weights : path-like, optional
-        U-Net weights (default: the shipped ones).
+        Result of step 4.
+    exclude : ndarray of bool, shape (H, W), optional
+        Pixels covered by the pipettes.
 
     Returns
     -------
@@ -417,223 +451,6 @@ def detect_polar_body(
     Raises
     ------
     DetectionError
-        If no polar body is found.
-    ValueError
-        On an unknown method.
+        If no polar body is visible.
     """
-    n = normalise_illumination(as_gray(image), um_per_px)
-    return _polar_body(n, um_per_px, cytoplasm, zona, method=method, weights=weights)
-
-
-def _polar_body(
-    n: NDArray[np.float32],
-    s: float,
-    cyto: Cytoplasm,
-    zona: Zona | None,
-    *,
-    method: str = "auto",
-    weights: str | Path | None = None,
-) -> PolarBody:
-    if method not in ("auto", "unet", "classical"):
-        raise ValueError(f"polar-body method: expected auto, unet or classical, got {method!r}")
-    net = None
-    if method in ("auto", "unet"):
-        net = load_polar_body_unet(weights)
-        if net is None and method == "unet":
-            raise CellsimError(
-                "polar-body U-Net weights are not installed: train them with"
-                " `cellsim calibrate train-polar-body` or use --polar-body classical"
-            )
-    if net is not None:
-        try:
-            return _unet_detect(net, n, cyto, zona)
-        except DetectionError:
-            if method == "unet":
-                raise
-    return _classical(n, s, cyto, zona)
-
-
-def _unet_detect(
-    net: PolarBodyUNet, n: NDArray[np.float32], cyto: Cytoplasm, zona: Zona | None
-) -> PolarBody:
-    if zona is not None:
-        center, semi = zona.center_px, zona.axes_px[0]
-    else:
-        center, semi = cyto.center_px, 1.3 * cyto.radius_px
-    m = roi_transform(center, semi)
-    prob = net.predict(_extract_roi(n, m))
-    binary = (prob > 0.5).astype(np.uint8)
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    if n_lab <= 1:
-        raise DetectionError("polar body not found: the U-Net sees no polar body in the cell ROI")
-    # non-maximum suppression: keep the component with the largest probability mass
-    mass = np.bincount(labels.ravel(), weights=prob.ravel(), minlength=n_lab)
-    mass[0] = 0.0
-    best = int(np.argmax(mass))
-    sel = labels == best
-    ys, xs = np.nonzero(sel)
-    w = prob[ys, xs].astype(np.float64)
-    rx = float((xs * w).sum() / w.sum())
-    ry = float((ys * w).sum() / w.sum())
-    k = m[0, 0]
-    px = (rx - m[0, 2]) / k
-    py = (ry - m[1, 2]) / k
-    # soft area: the probability mass around the component (a thresholded area shrinks when the
-    # network is unsure, e.g. at low contrast)
-    x0, y0 = stats[best, cv2.CC_STAT_LEFT], stats[best, cv2.CC_STAT_TOP]
-    bw, bh = stats[best, cv2.CC_STAT_WIDTH], stats[best, cv2.CC_STAT_HEIGHT]
-    pad = 2
-    win = prob[max(0, y0 - pad) : y0 + bh + pad, max(0, x0 - pad) : x0 + bw + pad]
-    area = max(float(win.sum()), float(stats[best, cv2.CC_STAT_AREA]))
-    radius = math.sqrt(area / math.pi) / k
-    cx, cy = center
-    return PolarBody(
-        center_px=(float(px), float(py)),
-        radius_px=float(radius),
-        angle_deg=_world_angle_deg(px - cx, py - cy),
-        score=float(prob[sel].max()),
-        method="unet",
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# training
-
-
-def _training_sample(
-    rng: np.random.Generator,
-) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    from calibration.synth import synthesize
-
-    si = synthesize(rng)
-    t = si.truth
-    s = t["um_per_px"]
-    n = normalise_illumination(si.image.astype(np.float32), s)
-    # jitter the ROI like the detection errors of steps 1 and 4 would
-    cx, cy = t["zona"]["center_px"]
-    cx += rng.normal(0.0, 1.5)
-    cy += rng.normal(0.0, 1.5)
-    semi = t["zona"]["axes_px"][0] * rng.uniform(0.96, 1.04)
-    m = roi_transform((cx, cy), semi)
-    roi = _extract_roi(n, m)
-    mask = cv2.warpAffine(
-        si.polar_body_mask.astype(np.float32), m, (ROI_PX, ROI_PX), flags=cv2.INTER_AREA
-    )
-    return roi, (mask > 0.5).astype(np.float32)
-
-
-def train_polar_body_unet(
-    out: str | Path,
-    *,
-    n_images: int = 700,
-    epochs: int = 10,
-    seed: int = 0,
-    batch_size: int = 32,
-    lr: float = 3e-3,
-    threads: int = 1,
-    progress: bool = False,
-) -> dict[str, float]:
-    """Train the polar-body U-Net on synthetic ROIs and write its weights atomically.
-
-    Each synthetic image gives one ROI and its vertical mirror (the holding pipette stays on the
-    left). The loss is binary cross-entropy plus a soft Dice term (the polar body covers about 1%
-    of the ROI). One image in ten is held out for validation.
-
-    Parameters
-    ----------
-    out : path-like
-        Weights file to write (``.pt``).
-    n_images : int, default 700
-        Number of synthetic images.
-    epochs : int, default 10
-        Passes over the training set.
-    seed : int, default 0
-        Seeds the generator and torch.
-    batch_size : int, default 32
-        Mini-batch size.
-    lr : float, default 3e-3
-        Adam learning rate (cosine-decayed to zero).
-    threads : int, default 1
-        Torch CPU threads.
-    progress : bool, default False
-        Show tqdm progress bars.
-
-    Returns
-    -------
-    dict
-        ``val_dice`` (validation Dice at threshold 0.5), ``train_loss`` (last epoch), ``n_train``.
-    """
-    from tqdm import tqdm
-
-    from cellsim.fileio import atomic_path
-
-    torch = _torch()
-    if n_images < 10:
-        raise ValueError(f"n_images = {n_images!r}: need at least 10 images")
-    if epochs < 1:
-        raise ValueError(f"epochs = {epochs!r}: need at least 1")
-    torch.manual_seed(seed)
-    torch.set_num_threads(max(1, threads))
-    rng = np.random.default_rng(seed)
-    xs, ys = [], []
-    for _ in tqdm(range(n_images), desc="synthesising", disable=not progress):
-        roi, mask = _training_sample(rng)
-        xs.append(roi)
-        ys.append(mask)
-    x = torch.from_numpy(np.stack(xs))[:, None]
-    y = torch.from_numpy(np.stack(ys))[:, None]
-    n_val = max(1, n_images // 10)
-    xv, yv = x[:n_val], y[:n_val]
-    xt = torch.cat([x[n_val:], torch.flip(x[n_val:], dims=[2])])
-    yt = torch.cat([y[n_val:], torch.flip(y[n_val:], dims=[2])])
-    channels = (8, 16, 32)
-    model = _build_unet(channels)
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
-    steps = epochs * math.ceil(len(xt) / batch_size)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps)
-    bce = torch.nn.BCEWithLogitsLoss(pos_weight=torch.tensor(5.0))
-    gen = torch.Generator().manual_seed(seed)
-    last = float("nan")
-    for _ in tqdm(range(epochs), desc="training", disable=not progress):
-        model.train()
-        perm = torch.randperm(len(xt), generator=gen)
-        total, count = 0.0, 0
-        for i in range(0, len(xt), batch_size):
-            idx = perm[i : i + batch_size]
-            logits = model(xt[idx])
-            p = torch.sigmoid(logits)
-            t = yt[idx]
-            dice = 1 - (2 * (p * t).sum() + 1) / (p.sum() + t.sum() + 1)
-            loss = bce(logits, t) + dice
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += float(loss.detach()) * len(idx)
-            count += len(idx)
-        last = total / max(count, 1)
-    model.eval()
-    with torch.inference_mode():
-        pv = (torch.sigmoid(model(xv)) > 0.5).float()
-        val_dice = float((2 * (pv * yv).sum() + 1) / (pv.sum() + yv.sum() + 1))
-    meta = {
-        "n_images": int(n_images),
-        "epochs": int(epochs),
-        "seed": int(seed),
-        "roi_px": ROI_PX,
-        "roi_scale": ROI_SCALE,
-        "val_dice": val_dice,
-        "command": (
-            f"cellsim calibrate train-polar-body --n {n_images} --epochs {epochs} --seed {seed}"
-        ),
-    }
-    data = {
-        "format": WEIGHTS_FORMAT,
-        "channels": list(channels),
-        "state_dict": model.state_dict(),
-        "meta": meta,
-    }
-    with atomic_path(out) as tmp:
-        torch.save(data, tmp)
-    _CACHE.clear()
-    return {"val_dice": val_dice, "train_loss": last, "n_train": float(len(xt))}
+    return find_polar_body(as_gray(image), um_per_px, cytoplasm, zona, exclude)

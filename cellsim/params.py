@@ -397,19 +397,26 @@ class Preset:
         Nominal values (used when randomisation is off).
     ranges : ParamRanges
         Randomisation intervals.
+    vision : Mapping[str, tuple[float, float]]
+        Appearance sizes for the synthetic micrographs (``calibration.synth``), each a
+        ``(low, high)`` interval (a single value gives ``(v, v)``); empty when the preset has no
+        ``[vision]`` table. The simulator ignores it.
     """
 
     name: str
     description: str
     params: SimParams
     ranges: ParamRanges
+    vision: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
 
 def load_preset(name_or_path: str | Path = "porcine") -> Preset:
     """Load a species preset from the shipped presets or a TOML file.
 
     The TOML file has a ``[params]`` table of nominal values and a ``[ranges]`` table of
-    ``field = [low, high]`` intervals; both use the flat field names of :func:`field_names`.
+    ``field = [low, high]`` intervals; both use the flat field names of :func:`field_names`. An
+    optional ``[vision]`` table holds positive sizes or ``[low, high]`` intervals used only by the
+    synthetic micrographs (:attr:`Preset.vision`).
 
     Parameters
     ----------
@@ -444,7 +451,7 @@ def load_preset(name_or_path: str | Path = "porcine") -> Preset:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CellsimError(f"preset {str(name_or_path)!r} is not valid TOML: {exc}") from None
-    extra = sorted(set(data) - {"name", "description", "params", "ranges"})
+    extra = sorted(set(data) - {"name", "description", "params", "ranges", "vision"})
     if extra:
         raise ValueError(f"preset {str(name_or_path)!r}: unknown table(s) {', '.join(extra)}")
     params = SimParams().replace(**data.get("params", {}))
@@ -454,4 +461,24 @@ def load_preset(name_or_path: str | Path = "porcine") -> Preset:
         description=str(data.get("description", "")),
         params=params,
         ranges=ranges,
+        vision=_vision_table(data.get("vision", {}), str(name_or_path)),
     )
+
+
+def _vision_table(table: Any, where: str) -> dict[str, tuple[float, float]]:
+    """Check a preset's ``[vision]`` table: positive numbers or ``[low, high]`` pairs."""
+    if not isinstance(table, dict):
+        raise ValueError(f"preset {where!r}: [vision] must be a table")
+    out: dict[str, tuple[float, float]] = {}
+    for key, value in table.items():
+        pair = value if isinstance(value, list) else [value, value]
+        ok = len(pair) == 2 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair
+        )
+        if not ok or not 0.0 < pair[0] <= pair[1] or not math.isfinite(pair[1]):
+            raise ValueError(
+                f"preset {where!r}: vision.{key} = {value!r}: expected a positive number or"
+                " [low, high] with 0 < low <= high"
+            )
+        out[str(key)] = (float(pair[0]), float(pair[1]))
+    return out

@@ -1,4 +1,4 @@
-"""``cellsim calibrate``: synthetic micrographs, detection (Fig. 3), U-Net, identification."""
+"""``cellsim calibrate``: synthetic micrographs, detection (Fig. 3), learned detector, fits."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from typing import Any
 
 DESCRIPTION = """\
 Bridge between the microscope and the simulator (Section II-B, Fig. 3 of the paper):
-  synth             synthetic bright-field micrographs with ground-truth JSON
+  synth             synthetic micrographs with ground-truth JSON and label maps
   detect            cytoplasm, pipettes, zona and polar body in an image, a folder or a video;
                     overlay PNG, abstract 80x80 frame and a scene file for CellRotation-v0
-  train-polar-body  train the polar-body U-Net on synthetic images
+  train-segmenter   train the learned detector's segmentation network on synthetic images
   simulate-log      write a manipulation log from the simulator (for trying `fit`)
   fit               identify the rotation threshold (stiffness over holding friction) from a
                     manipulation log"""
@@ -35,25 +35,48 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     sub = p.add_subparsers(dest="calibrate_command", metavar="SUBCOMMAND")
     p.set_defaults(func=lambda args: _help(p))
+    _register_synth(sub)
+    _register_detect(sub)
+    _register_train(sub)
+    _register_simulate_log(sub)
+    _register_fit(sub)
 
+
+def _register_synth(sub: argparse._SubParsersAction) -> None:
+    """Add ``calibrate synth``."""
     s = sub.add_parser(
         "synth", help="write synthetic micrographs and their ground truth",
-        description="Write N synthetic bright-field micrographs (PNG) of a held oocyte, each with "
-        "its ground truth (JSON, the detection format of DESIGN.md: pixels, world angles).",
+        description="Write N synthetic micrographs (PNG: bright field, Hoffman or DIC-like) of an "
+        "oocyte, free or held for injection, each with its ground truth (JSON, the detection "
+        "format of `calibrate detect --json`: pixels, world angles) and its label map "
+        "(NAME_labels.png: class ids 0 background, 1 cytoplasm, 2 zona, 3 holding pipette, "
+        "4 injection pipette, 5 polar body). Scale (0.3-1.2 µm/px) and image size "
+        "(300-1600 px) are drawn per image.",
     )  # fmt: skip
     s.add_argument("--n", type=int, default=10, help="number of images (default: 10)")
     s.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder")
     s.add_argument(
+        "--species", choices=("porcine", "human", "mouse"), default="porcine",
+        help="cell sizes from cellsim/presets/SPECIES.toml (default: porcine)",
+    )  # fmt: skip
+    s.add_argument(
+        "--modality", choices=("brightfield", "hoffman", "dic", "mixed"), default="mixed",
+        help="imaging modality; mixed draws one per image (default: mixed)",
+    )  # fmt: skip
+    s.add_argument(
         "--hard-case-prob", type=float, default=0.15, metavar="P",
         help="probability of each hard case: polar body near the holding pipette, pipette "
         "touching the cell, low contrast (default: 0.15)",
     )  # fmt: skip
-    s.add_argument("--width", type=int, default=640, help="image width [px] (default: 640)")
-    s.add_argument("--height", type=int, default=480, help="image height [px] (default: 480)")
+    s.add_argument("--width", type=int, default=None, help="image width [px] (default: drawn)")
+    s.add_argument("--height", type=int, default=None, help="image height [px] (default: drawn)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=run_synth)
 
+
+def _register_detect(sub: argparse._SubParsersAction) -> None:
+    """Add ``calibrate detect``."""
     d = sub.add_parser(
         "detect", help="detect the cell and the pipettes in an image, folder or video",
         description="Detect the cytoplasm, holding pipette, injection pipette tip, zona pellucida "
@@ -63,8 +86,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     d.add_argument("image", metavar="IMAGE", help="image file, folder of images, or video")
     d.add_argument(
-        "--um-per-px", type=float, required=True, metavar="X",
-        help="image scale [µm per pixel], e.g. 0.6",
+        "--um-per-px", type=float, default=None, metavar="X",
+        help="image scale [µm per pixel], e.g. 0.6 (default: estimated from the cytoplasm's"
+        " size and the --species preset's cytoplasm diameter, and printed)",
+    )  # fmt: skip
+    d.add_argument(
+        "--species", default="porcine", metavar="NAME",
+        help="species preset (porcine, human, mouse or a TOML path) whose cell size estimates"
+        " or checks the scale (default: porcine)",
     )  # fmt: skip
     d.add_argument("--json", action="store_true", help="print the detections as JSON")
     d.add_argument(
@@ -73,17 +102,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(videos: <name>_angles.csv)",
     )  # fmt: skip
     d.add_argument(
-        "--polar-body", choices=("auto", "unet", "classical"), default="auto",
-        help="polar-body method (default: auto = U-Net if its weights are installed)",
+        "--method", choices=("auto", "classical", "learned"), default="auto",
+        help="classical = the image-processing steps of Fig. 3, built on the appearance of real"
+        " micrographs; learned = the segmentation network (shipped weights or --weights); auto ="
+        " classical, and the network's polar body where the classical step finds none and the"
+        " network is confident (default: auto, the best of the three on real images)",
     )  # fmt: skip
-    d.add_argument("--weights", default=None, help="U-Net weights (default: the shipped ones)")
     d.add_argument(
-        "--zona-method", choices=("canny", "radial"), default="canny",
-        help="how the outer edge of the zona pellucida is found: canny = the paper's method "
-        "(edge map with the cytoplasm and both pipettes removed, gaps closed, ellipse fit; the "
-        "more accurate on synthetic images); radial = the outermost edge along rays out from "
-        "the cytoplasm, then an ellipse fit. Try the other one if the yellow ellipse of the "
-        "overlay misses the zona (default: canny)",
+        "--weights", default=None, metavar="FILE.pt",
+        help="--method learned: segmentation-network weights (default: the shipped ones)",
     )  # fmt: skip
     d.add_argument(
         "--every", type=int, default=1, metavar="K", help="videos: every K-th frame (default: 1)"
@@ -91,23 +118,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=run_detect)
 
+
+def _register_train(sub: argparse._SubParsersAction) -> None:
+    """Add ``calibrate train-segmenter``."""
     t = sub.add_parser(
-        "train-polar-body", help="train the polar-body U-Net on synthetic images",
-        description="Train the polar-body U-Net on ROIs of synthetic micrographs. The shipped "
-        "weights come from the defaults: cellsim calibrate train-polar-body --n 700 "
-        "--epochs 10 --seed 0 (about 8 minutes on 2 CPU cores).",
+        "train-segmenter", help="train the learned detector on synthetic images",
+        description="Train the segmentation network of `detect --method learned` on generated"
+        " micrographs (all modalities and species; nothing real). The shipped weights come from"
+        " the defaults: cellsim calibrate train-segmenter --seed 0 (1100 updates on 2400 images,"
+        " about 23 minutes on one core of the 2-core development machine). The budget is in"
+        " updates, so a seed gives the same weights on any machine with the same thread count.",
     )  # fmt: skip
-    t.add_argument("--n", type=int, default=700, help="synthetic images (default: 700)")
-    t.add_argument("--epochs", type=int, default=10, help="training epochs (default: 10)")
     t.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    t.add_argument("--updates", type=int, default=1100, help="optimiser steps (default: 1100)")
+    t.add_argument(
+        "--images", type=int, default=2400, help="generated training images (default: 2400)"
+    )
     t.add_argument(
         "--out", default=None, metavar="FILE.pt",
-        help="weights file (default: the package's calibration/weights/polar_body_unet.pt)",
+        help="weights file (default: the package's calibration/weights/segmenter.pt)",
     )  # fmt: skip
     t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=run_train)
 
+
+def _register_simulate_log(sub: argparse._SubParsersAction) -> None:
+    """Add ``calibrate simulate-log``."""
     g = sub.add_parser(
         "simulate-log", help="write a manipulation log from the simulator",
         description="Run a scripted approach/poke/slide sequence in the simulator with the "
@@ -131,6 +168,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     g.set_defaults(func=run_simulate_log)
 
+
+def _register_fit(sub: argparse._SubParsersAction) -> None:
+    """Add ``calibrate fit``."""
     f = sub.add_parser(
         "fit", help="identify the rotation threshold from a manipulation log",
         description="Estimate, from the rotate/no-rotate events of a manipulation log, the "
@@ -198,7 +238,7 @@ def _write_png(path: Path, arr: Any) -> None:
 
 # ------------------------------------------------------------------------------------------- synth
 def run_synth(args: argparse.Namespace) -> int:
-    """Write synthetic micrographs and their truth JSON."""
+    """Write synthetic micrographs, their truth JSON and label maps."""
     import numpy as np
     from tqdm import tqdm
 
@@ -209,18 +249,24 @@ def run_synth(args: argparse.Namespace) -> int:
         raise ValueError(f"--n {args.n}: need at least 1 image")
     if not 0.0 <= args.hard_case_prob <= 1.0:
         raise ValueError(f"--hard-case-prob {args.hard_case_prob}: expected a value in [0, 1]")
-    if args.width < 400 or args.height < 300:
-        raise ValueError("--width/--height: the scene needs at least 400x300 px")
+    if (args.width is None) != (args.height is None):
+        raise ValueError("--width/--height: give both or neither")
+    if args.width is not None and not (300 <= args.width <= 4000 and 300 <= args.height <= 4000):
+        raise ValueError("--width/--height: expected 300-4000 px")
+    shape = None if args.width is None else (args.height, args.width)
+    modality = None if args.modality == "mixed" else args.modality
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     for i in tqdm(range(args.n), desc="synth", disable=not _progress(args)):
-        si = synthesize(rng, random_style(rng, args.hard_case_prob), (args.height, args.width))
+        style = random_style(rng, args.hard_case_prob, modality=modality, species=args.species)
+        si = synthesize(rng, style, shape, species=args.species)
         name = f"synth_{i:04d}"
         _write_png(out / f"{name}.png", si.image)
-        truth = dict(si.truth, image=f"{name}.png")
+        _write_png(out / f"{name}_labels.png", si.labels)
+        truth = dict(si.truth, image=f"{name}.png", labels=f"{name}_labels.png")
         atomic_write_text(out / f"{name}.json", json.dumps(truth, indent=1) + "\n")
-    print(f"wrote {args.n} images and truth files to {out}")
+    print(f"wrote {args.n} images, label maps and truth files to {out}")
     return 0
 
 
@@ -229,8 +275,11 @@ def run_detect(args: argparse.Namespace) -> int:
     """Detect in an image, a folder or a video."""
     from calibration.pipeline import IMAGE_SUFFIXES, VIDEO_SUFFIXES
 
-    if not args.um_per_px > 0 or args.um_per_px != args.um_per_px:
+    if args.um_per_px is not None and not (args.um_per_px > 0 and args.um_per_px < float("inf")):
         raise ValueError(f"--um-per-px {args.um_per_px}: expected a positive scale in µm per px")
+    from cellsim.params import load_preset
+
+    load_preset(args.species)  # an unknown species is refused before any image is read
     if args.every < 1:
         raise ValueError(f"--every {args.every}: expected a positive stride")
     src = Path(args.image)
@@ -261,17 +310,20 @@ def _detect_file(src: Path, args: argparse.Namespace) -> tuple[Any, Any]:
     img = load_image(src)
     try:
         det = detect(
-            img, args.um_per_px, polar_body=args.polar_body, weights=args.weights,
-            zona_method=args.zona_method,
-        )  # fmt: skip
+            img, args.um_per_px, method=args.method, species=args.species, weights=args.weights
+        )
     except ValueError as exc:
         raise ValueError(f"{src.name}: {exc}") from None
+    for w in det.warnings:
+        print(f"cellsim calibrate: warning: {src.name}: {w}", file=sys.stderr)
     return det, img
 
 
 def _summary(name: str, det: Any) -> str:
     s = det.um_per_px
     parts = [f"{name}:"]
+    if det.scale_source == "estimated":
+        parts.append(f"scale {s:.3g} µm/px (estimated)")
     if det.cytoplasm is not None:
         c = det.cytoplasm
         parts.append(f"cytoplasm r={c.radius_px * s:.1f} µm")
@@ -360,13 +412,12 @@ def _detect_folder(files: list[Path], args: argparse.Namespace) -> int:
 def _detect_video(src: Path, args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from calibration.pipeline import detect_video, video_csv
+    from calibration.track import detect_video, video_csv
     from cellsim.fileio import atomic_write_text
 
     frames = detect_video(
-        src, args.um_per_px, polar_body=args.polar_body, every=args.every,
-        zona_method=args.zona_method,
-    )  # fmt: skip
+        src, args.um_per_px, method=args.method, species=args.species, every=args.every
+    )
     rows = []
     for i, det in tqdm(
         frames,
@@ -396,15 +447,17 @@ def _detect_video(src: Path, args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------- train
 def run_train(args: argparse.Namespace) -> int:
-    """Train the polar-body U-Net."""
-    from calibration.polar_body import default_weights_path, train_polar_body_unet
+    """Train the segmentation network of the learned detector."""
+    from calibration.segment import TrainConfig, default_weights_path, train_segmenter
 
+    for name in ("updates", "images", "threads"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} {getattr(args, name)}: expected a positive integer")
     out = Path(args.out) if args.out else default_weights_path()
-    report = train_polar_body_unet(
-        out, n_images=args.n, epochs=args.epochs, seed=args.seed, threads=args.threads,
-        progress=_progress(args),
-    )  # fmt: skip
-    print(f"wrote {out} (validation Dice {report['val_dice']:.3f})")
+    cfg = TrainConfig(n_images=args.images, updates=args.updates, threads=args.threads)
+    res = train_segmenter(out, seed=args.seed, config=cfg, progress=_progress(args))
+    iou = ", ".join(f"{k} {v:.2f}" for k, v in res["val_iou"].items())
+    print(f"wrote {out}: {cfg.updates} updates in {res['wall_s']:.0f} s; validation IoU {iou}")
     return 0
 
 

@@ -11,7 +11,14 @@ Run a policy on N randomised CellRotation-v0 episodes and report the metrics of 
 Fig. 6: success rate (with a 95% Wilson interval), out-of-sight rate, mean return (Eq. 5), mean
 steps, and the mean total force and total indentation summed over an episode's steps (over
 successful episodes only). Episode i's seed derives from --seed, so two runs with the same
-arguments agree exactly, whatever --workers is."""
+arguments agree exactly, whatever --workers is.
+
+With --observe micrograph the policy sees only what the microscope vision reads: every state is
+rendered to a realistic synthetic micrograph (a new imaging style per episode, seeded from the
+episode seed), the detector reads it, and the observation (frame or state vector, and the world
+that scripted policies read) is rebuilt from the detection alone; a structure that is not found
+keeps its last detection. The scenes are those of --observe sim; the report adds the vision's
+failure rate (frames with a structure not found) and the mean tip and polar-angle errors."""
 
 EPILOG = """\
 examples:
@@ -19,7 +26,8 @@ examples:
   cellsim evaluate --policy runs/paper/model.pt --episodes 200 --workers 2 --json
   cellsim evaluate --policy runs/fast/best.pt --episodes 300 --min-start-deg 110
   cellsim evaluate --policy runs/fast/best.pt --episodes 1000 --seed 1 --field-guard
-  cellsim evaluate --policy runs/pixels/best.pt --episodes 1000 --seed 1 --field-guard observed"""
+  cellsim evaluate --policy runs/pixels/best.pt --episodes 1000 --seed 1 --field-guard observed
+  cellsim evaluate --policy expert --episodes 20 --observe micrograph --workers 2"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -38,6 +46,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--obs", choices=("pixels", "state"), default=None,
         help="observation the env produces (default: the policy's own; a checkpoint's is fixed)",
+    )  # fmt: skip
+    p.add_argument(
+        "--observe", choices=("sim", "micrograph"), default="sim",
+        help="what the policy perceives: the simulator's state ('sim', the default) or what the"
+        " vision pipeline detects in a synthetic micrograph of it ('micrograph', vision in the"
+        " loop; slow, about 0.1 s per step)",
     )  # fmt: skip
     p.add_argument(
         "--min-start-deg", type=float, default=0.0, metavar="DEG",
@@ -99,6 +113,11 @@ def run(args: argparse.Namespace) -> int:
         raise CellsimError(
             f"--obs {obs_mode}: the checkpoint was trained on {policy.obs_mode} observations"
         )
+    env_wrapper = None
+    if args.observe == "micrograph":
+        from calibration.loop import MicrographWrapper
+
+        env_wrapper = MicrographWrapper()
     report = evaluate(
         args.policy if args.workers > 1 else policy,
         args.episodes,
@@ -109,12 +128,15 @@ def run(args: argparse.Namespace) -> int:
         obs_mode=obs_mode,
         progress=common.show_progress(args),
         min_start_deg=args.min_start_deg,
+        env_wrapper=env_wrapper,
     )
     summary = report.summary()
     if args.per_episode is not None:
         _write_csv(args.per_episode, report.rows())
     if args.json:
         extra = {"min_start_deg": args.min_start_deg} if args.min_start_deg else {}
+        if args.observe != "sim":
+            extra["observe"] = args.observe
         if args.field_guard:
             extra["field_guard"] = args.field_guard
             extra["guard_margin_um"] = policy.guard_margin_um
@@ -146,6 +168,12 @@ def format_table(policy: str, seed: int, s: dict) -> str:
             "-" if indent is None else f"{indent:.0f} µm  (successful episodes)",
         ),
     ]
+    if "vision_failure_rate" in s:
+        rows += [
+            ("vision failure rate", f"{100 * s['vision_failure_rate']:.1f} %  (frames)"),
+            ("mean tip error", f"{s['mean_tip_error_um']:.2f} µm"),
+            ("mean polar error", f"{s['mean_polar_error_deg']:.2f}°"),
+        ]
     width = max(len(r[0]) for r in rows)
     head = f"policy {policy}: {s['episodes']} episodes, seed {seed}"
     return "\n".join([head, *(f"  {name:<{width}}  {value}" for name, value in rows)])

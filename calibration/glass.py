@@ -1,0 +1,319 @@
+"""Holding and injection pipettes in real micrographs.
+
+Both detectors take the whole grey image, its scale and the cell (cytoplasm, zona) found
+before, and work at about 1 µm / px. They report "not found" (:class:`DetectionError`) unless
+the evidence clears a confidence threshold: many micrographs show no pipette at all.
+
+* The holding pipette enters from the left border and holds the cell aspirated at its tip face,
+  so its glass lies left of the zona, around the cell's height. It is found from the row profile
+  of a strip along the left border: thick glass gives a band 40-170 µm tall of strong, sharp
+  contrast (bright and dark walls, lumen) where plain medium, a blurred object or the zona give
+  little. The tip face is where the glass ends in the column profile of that band, searched
+  next to the zona's left edge.
+* The injection needle enters from the right border: a thin, straight line (4-20 µm) within
+  ±20° of the horizontal. Its ridge response, against that of the rays beside it, is summed
+  along straight rays from the right border; the sum of the best ray peaks at the tip.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calibration.detect import Cytoplasm, DetectionError, HoldingPipette, InjectionPipette, Zona
+
+__all__ = ["find_holding_pipette", "find_injection_pipette"]
+
+_WORK_UM_PER_PX = 1.0
+"""Working scale of both detectors [µm / px]."""
+_FRAME_UM = 2.0
+"""Border strip skipped for figure frames and edge artefacts [µm]."""
+_HOLD_HALF_UM = (20.0, 85.0)
+"""Accepted half-height of the holding pipette's glass band [µm]."""
+_HOLD_AXIS_UM = 25.0
+"""Largest offset of the holding pipette's axis from the cell's height [µm]."""
+_HOLD_MIN_SCORE = 0.5
+_NEEDLE_MIN_SCORE = 0.5
+
+
+def _downsample(gray: NDArray[np.float32], um_per_px: float) -> tuple[NDArray[np.float32], int]:
+    """Grey image at about :data:`_WORK_UM_PER_PX` (integer factor) and that factor."""
+    k = max(1, int(_WORK_UM_PER_PX / um_per_px))
+    if k == 1:
+        return np.asarray(gray, np.float32), 1
+    h, w = gray.shape
+    small = cv2.resize(gray, (w // k, h // k), interpolation=cv2.INTER_AREA)
+    return small.astype(np.float32), k
+
+
+def _cell(cyto: Cytoplasm, zona: Zona | None, k: int) -> tuple[float, float, float, float]:
+    """Zona centre, horizontal half-width and vertical half-height at the working scale [px]."""
+    if zona is None:
+        r = 1.25 * cyto.radius_px
+        return cyto.center_px[0] / k, cyto.center_px[1] / k, r / k, r / k
+    cx, cy = zona.center_px
+    return (
+        cx / k,
+        cy / k,
+        float(zona.radius_px(math.pi)) / k,
+        float(zona.radius_px(0.5 * math.pi)) / k,
+    )
+
+
+def _inside_zona(
+    shape: tuple[int, int],
+    cell: tuple[float, float, float, float],
+    zona: Zona | None,
+    k: int,
+    grow: float,
+) -> NDArray[np.bool_]:
+    """Pixels inside the zona (an ellipse, or the cytoplasm-based circle) grown by ``grow`` px."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    dx, dy = xs - cell[0], ys - cell[1]
+    if zona is None:
+        return np.hypot(dx, dy) < cell[2] + grow
+    t = math.radians(zona.angle_deg)
+    u = dx * math.cos(t) - dy * math.sin(t)
+    v = dx * math.sin(t) + dy * math.cos(t)
+    a, b = zona.axes_px[0] / k + grow, zona.axes_px[1] / k + grow
+    return (u / a) ** 2 + (v / b) ** 2 < 1.0
+
+
+# ------------------------------------------------------------------------------ holding pipette
+def find_holding_pipette(
+    gray: NDArray[np.float32], um_per_px: float, cyto: Cytoplasm, zona: Zona | None
+) -> HoldingPipette:
+    """Find the holding pipette that enters from the left border and holds the cell.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), float32
+        The whole image, grey levels in [0, 255].
+    um_per_px : float
+        Scale [µm / px].
+    cyto : Cytoplasm
+        The cytoplasm (its height sets the pipette's axis when ``zona`` is None).
+    zona : Zona or None
+        The zona's outer edge; the tip face is searched next to its left edge.
+
+    Returns
+    -------
+    HoldingPipette
+        ``bbox_px = (0, top, tip face, bottom)`` and ``score`` in [0, 1].
+
+    Raises
+    ------
+    DetectionError
+        If no band of glass touches the left border at the cell's height, or its evidence is
+        below the confidence threshold.
+    """
+    g, k = _downsample(gray, um_per_px)
+    s = um_per_px * k
+    sm = cv2.GaussianBlur(g, (0, 0), max(0.6, 1.0 / s))
+    cell = _cell(cyto, zona, k)
+    inside = _inside_zona(g.shape, cell, zona, k, 1.0 / s)
+    band, _, bg = _holding_band(sm, s, cell, inside)
+    y0, y1, score = band
+    if score < _HOLD_MIN_SCORE:
+        raise DetectionError(
+            f"holding pipette not found: the glass evidence at the left border is weak "
+            f"(score {score:.2f})"
+        )
+    x1 = _holding_face(sm, s, cell, inside, (y0, y1), bg)
+    return HoldingPipette(bbox_px=(0.0, y0 * k, x1 * k, y1 * k), score=score)
+
+
+def _holding_band(
+    sm: NDArray[np.float32],
+    s: float,
+    cell: tuple[float, float, float, float],
+    inside: NDArray[np.bool_],
+) -> tuple[tuple[float, float, float], NDArray[np.float64], float]:
+    """Glass band (top, bottom, score) in the row profile of the left-border strip."""
+    h, w = sm.shape
+    cx, cy, hw, _ = cell
+    # strip: from past the frame to just left of the zona (at most 40 µm wide)
+    xa = math.ceil(_FRAME_UM / s) + 1
+    xb = int(max(xa + 4.0 / s, min(cx - hw - 2.0 / s, xa + 40.0 / s)))
+    strip = np.where(inside[:, xa : xb + 1], np.nan, sm[:, xa : xb + 1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # rows wholly inside the zona
+        prof = np.nanmedian(strip, axis=1)
+    bg = float(
+        np.nanmedian(
+            sm[:, xa : min(w, xa + int(80.0 / s))][~inside[:, xa : min(w, xa + int(80.0 / s))]]
+        )
+    )
+    bg = max(bg, 1.0)
+    # rows of strong deviation from the medium, grouped across the lumen (gaps <= 45 µm)
+    dev = np.abs(np.nan_to_num(prof, nan=bg) - bg) / bg
+    strong = dev > 0.08
+    lo, hi = (
+        int(max(0, cy - (_HOLD_AXIS_UM + _HOLD_HALF_UM[1]) / s)),
+        int(min(h, cy + (_HOLD_AXIS_UM + _HOLD_HALF_UM[1]) / s)),
+    )
+    rows = np.nonzero(strong[lo:hi])[0] + lo
+    if len(rows) == 0:
+        return (0.0, 0.0, 0.0), prof, bg
+    groups = np.split(rows, np.nonzero(np.diff(rows) > 45.0 / s)[0] + 1)
+    best = max(groups, key=lambda r: dev[r].sum() - 0.02 * abs(0.5 * (r[0] + r[-1]) - cy) / s)
+    y0 = float(max(best[0], cy - _HOLD_HALF_UM[1] / s))
+    y1 = float(min(best[-1], cy + _HOLD_HALF_UM[1] / s))
+    half_um, off_um = 0.5 * (y1 - y0) * s, abs(0.5 * (y0 + y1) - cy) * s
+    # evidence: contrast range and sharpness inside the band; shape: height, centring
+    seg = np.nan_to_num(prof[best[0] : best[-1] + 1], nan=bg)
+    rng_c = (seg.max() - seg.min()) / bg
+    sharp = float(np.abs(np.diff(seg)).max() / bg / s) if len(seg) > 1 else 0.0
+    ok = _HOLD_HALF_UM[0] <= half_um <= _HOLD_HALF_UM[1] and off_um <= _HOLD_AXIS_UM
+    score = float(np.clip(rng_c / 0.35, 0, 1) * np.clip(sharp / 0.2, 0, 1)) if ok else 0.0
+    return (y0, y1, score), prof, bg
+
+
+def _holding_face(
+    sm: NDArray[np.float32],
+    s: float,
+    cell: tuple[float, float, float, float],
+    inside: NDArray[np.bool_],
+    band: tuple[float, float],
+    bg: float,
+) -> float:
+    """Tip face: where the glass's column activity ends near the zona's left edge [px]."""
+    _, w = sm.shape
+    cx, _, hw, _ = cell
+    x_zl = cx - hw
+    xa = math.ceil(_FRAME_UM / s) + 1
+    x_hi = int(min(w - 1, x_zl + 10.0 / s))
+    rows = slice(int(band[0]), int(band[1]) + 1)
+    act = np.abs(sm[rows, xa : x_hi + 1] - bg) / bg
+    act = np.where(inside[rows, xa : x_hi + 1], np.nan, act)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # columns wholly inside the zona
+        col = np.nanpercentile(act, 75, axis=0)
+    col = np.nan_to_num(col, nan=0.0)
+    glass = float(np.max(col[: max(1, int(min(len(col), (x_zl - xa) + 1)))]))
+    above = np.nonzero(col > 0.5 * glass)[0]
+    face = xa + float(above[-1]) if len(above) else x_zl
+    return float(np.clip(face, x_zl - 15.0 / s, x_zl + 8.0 / s))
+
+
+# ---------------------------------------------------------------------------- injection needle
+_NEEDLE_ANGLES_DEG = np.arange(-20.0, 20.01, 2.0)
+"""Candidate directions of the needle's shank (world, from +x) [deg]."""
+_NEEDLE_SIGMAS_UM = (1.0, 2.0)
+"""Scales of the ridge filter: needles 2-8 µm wide [µm]."""
+_NEEDLE_SIDE_UM = 4.0
+"""The ridge is compared with the rays this far above and below it [µm]."""
+_NEEDLE_LEVEL = 1.5
+"""Contrast (robust standard deviations of the ridge response) a ray must keep to grow."""
+_NEEDLE_MIN_LENGTH_UM = 45.0
+"""Below this evidence (µm of ray at the contrast level) no needle is reported."""
+
+
+def find_injection_pipette(
+    gray: NDArray[np.float32], um_per_px: float, cyto: Cytoplasm, zona: Zona | None
+) -> InjectionPipette:
+    """Find the injection needle that enters from the right border and its tip.
+
+    A needle is a thin straight ridge, bright or dark. The ridge response (the second derivative
+    across near-horizontal lines at two scales, in robust standard deviations of the image's
+    response) is compared with the rays 4 µm above and below, clipped, and summed along every
+    straight ray from the right border after subtracting a level; the best ray's running sum peaks
+    at the tip. The evidence is that peak: how many micrometres the ray keeps a clear ridge.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), float32
+        The whole image, grey levels in [0, 255].
+    um_per_px : float
+        Scale [µm / px].
+    cyto : Cytoplasm
+        The cytoplasm (unused; accepted for a uniform interface).
+    zona : Zona or None
+        The zona (unused; accepted for a uniform interface).
+
+    Returns
+    -------
+    InjectionPipette
+        ``tip_px`` (the leftmost point of the glass), ``upper_left_px`` (the other end of the
+        bevel, from the typical 6 µm width), ``outer_diameter_px`` and ``score`` in [0, 1].
+
+    Raises
+    ------
+    DetectionError
+        If no straight ridge enters from the right border for long enough.
+    """
+    del cyto, zona
+    h0, w0 = gray.shape
+    f = um_per_px / _WORK_UM_PER_PX
+    g = cv2.resize(
+        gray, (max(16, round(w0 * f)), max(16, round(h0 * f))), interpolation=cv2.INTER_AREA
+    )
+    k = w0 / g.shape[1]
+    s = um_per_px * k
+    best = (-np.inf, 0.0, 0.0, 0.0)
+    for sig_um in _NEEDLE_SIGMAS_UM:
+        best = max(best, _best_ray(_ridge(g, max(0.7, sig_um / s)), s), key=lambda b: b[0])
+    evidence_um, tip_x, tip_y, ang = best
+    evidence_um *= s
+    if evidence_um < _NEEDLE_MIN_LENGTH_UM:
+        raise DetectionError(
+            "injection pipette not found: no straight thin line enters from the right border"
+            f" ({max(evidence_um, 0.0):.0f} < {_NEEDLE_MIN_LENGTH_UM:g} µm of clear ridge)"
+        )
+    d_px = 6.0 / s  # typical ICSI needle [µm]; the width is not measured
+    ux, uy = math.cos(math.radians(ang)), -math.sin(math.radians(ang))
+    ul = (tip_x + d_px * ux + d_px * uy, tip_y + d_px * uy - d_px * ux)
+    return InjectionPipette(
+        tip_px=((tip_x + 0.5) * k - 0.5, (tip_y + 0.5) * k - 0.5),
+        upper_left_px=((ul[0] + 0.5) * k - 0.5, (ul[1] + 0.5) * k - 0.5),
+        outer_diameter_px=d_px * k,
+        score=float(1.0 - math.exp(-evidence_um / _NEEDLE_MIN_LENGTH_UM)),
+    )
+
+
+def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
+    """Bright-ridge response across near-horizontal lines, in robust standard deviations."""
+    b = cv2.GaussianBlur(g, (0, 0), sigma_px)
+    r = -cv2.Sobel(b, cv2.CV_32F, 0, 2, ksize=3) * np.float32(sigma_px * sigma_px)
+    mad = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-6
+    return (r / mad).astype(np.float32)
+
+
+def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[float, float, float, float]:
+    """Best ray from the right border: (evidence [px], tip x, tip y [px], angle [deg])."""
+    h, w = ridge.shape
+    strip = math.ceil(_FRAME_UM / s) + 1
+    off = max(2, round(_NEEDLE_SIDE_UM / s))
+    # a figure's frame line along the top or bottom border is a perfect ridge: rays get no
+    # evidence there
+    ridge = ridge.copy()
+    ridge[: strip + 1] = ridge[-strip - 1 :] = np.nan
+    xa = w - 1 - strip
+    xs = np.arange(xa + 1, dtype=np.float32)
+    best = (-np.inf, 0.0, 0.0, 0.0)
+    map_x = np.broadcast_to(xs, (h, len(xs))).astype(np.float32)
+    for ang in _NEEDLE_ANGLES_DEG:
+        # row r of the sheared map is the ray that meets x = xa at height r
+        map_y = np.arange(h, dtype=np.float32)[:, None] + (xa - xs)[None, :] * np.float32(
+            math.tan(math.radians(ang))
+        )
+        sh = cv2.remap(ridge, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=float("nan"))  # fmt: skip
+        up, down = np.roll(sh, off, axis=0), np.roll(sh, -off, axis=0)
+        # a bright needle stands above both sides, a dark one below both
+        for contrast in (sh - np.fmax(up, down), np.fmin(up, down) - sh):
+            gain = np.nan_to_num(np.clip(contrast, -3.0, 3.0) - _NEEDLE_LEVEL, nan=-3.0)
+            run = np.cumsum(gain[:, ::-1], axis=1)  # from the right border leftward
+            j = np.argmax(run, axis=1)
+            v = run[np.arange(h), j]
+            v[: off + strip] = v[h - off - strip :] = -np.inf
+            r = int(np.argmax(v))
+            if v[r] > best[0]:
+                tip_x = xa - int(j[r])
+                best = (float(v[r]), float(tip_x), float(map_y[r, tip_x]), float(ang))
+    return best

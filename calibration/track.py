@@ -1,0 +1,344 @@
+"""Tracking a cell through the frames of a rotation video.
+
+A frame-by-frame detection forgets what the previous frame showed: a polar body that a pipette
+hides for a moment, or a frame blurred by the motion, loses the structure, and a jitter of a few
+pixels in the cytoplasm's fit becomes a jitter of the angle. :class:`Tracker` keeps the previous
+frame's state and uses it three ways:
+
+* **a narrower search**: the cytoplasm is searched only at radii near the previous one (the cell
+  does not change size between frames);
+* **a gate**: a detection far from the prediction (the cytoplasm's centre moved by more than
+  ``gate_center_um``, or the polar body by more than ``gate_angle_deg``) is taken for a wrong one
+  and replaced by the prediction;
+* **smoothing**: positions and sizes are exponentially smoothed (``smoothing``) and the polar
+  body's angle follows an alpha-beta filter, which keeps its angular velocity, so that a
+  rotation is followed without lag.
+
+A structure that is not found, or is gated out, is predicted for at most ``max_lost_frames``
+frames (its status says ``"predicted: <reason>"``); after that it is reported as lost and the
+next detection re-initialises it (re-detection, with the whole radius range again when the
+cytoplasm was lost).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calibration.detect import CYTOPLASM_RADIUS_UM
+from calibration.pipeline import STEPS, Detection, detect
+from cellsim.errors import CellsimError
+
+__all__ = ["TrackConfig", "Tracker", "angles_deg", "detect_video", "video_csv"]
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """How :class:`Tracker` uses the previous frames.
+
+    Attributes
+    ----------
+    smoothing : float
+        Weight of the new measurement in the exponential smoothing of positions and sizes, in
+        (0, 1]; 1 = no smoothing.
+    angle_gain : float
+        Alpha of the polar body's alpha-beta filter (weight of the new angle), in (0, 1].
+    velocity_gain : float
+        Beta of that filter (weight of the new angular velocity), in [0, 1].
+    gate_center_um : float
+        A cytoplasm whose centre moved more than this from the previous frame is rejected [µm].
+    gate_angle_deg : float
+        A polar body more than this from the predicted angle is rejected [deg].
+    max_lost_frames : int
+        Frames a missing structure is predicted for before it is reported lost.
+    radius_window : float
+        The cytoplasm is searched at radii within this fraction of the previous radius.
+    """
+
+    smoothing: float = 0.6
+    angle_gain: float = 0.7
+    velocity_gain: float = 0.3
+    gate_center_um: float = 15.0
+    gate_angle_deg: float = 35.0
+    max_lost_frames: int = 5
+    radius_window: float = 0.12
+
+    def __post_init__(self) -> None:
+        for name in ("smoothing", "angle_gain"):
+            v = getattr(self, name)
+            if not 0.0 < v <= 1.0:
+                raise ValueError(f"TrackConfig.{name} = {v!r}: expected a number in (0, 1]")
+        if not 0.0 <= self.velocity_gain <= 1.0:
+            raise ValueError(f"TrackConfig.velocity_gain = {self.velocity_gain!r}: not in [0, 1]")
+        if self.gate_center_um <= 0 or self.gate_angle_deg <= 0 or self.radius_window <= 0:
+            raise ValueError("TrackConfig: gates and the radius window must be positive")
+        if self.max_lost_frames < 0:
+            raise ValueError(f"TrackConfig.max_lost_frames = {self.max_lost_frames!r}: < 0")
+
+
+def _wrap_deg(a: float) -> float:
+    """An angle difference wrapped to (-180, 180] [deg]."""
+    a = (a + 180.0) % 360.0 - 180.0
+    return 180.0 if a == -180.0 else a
+
+
+class Tracker:
+    """Detection through a sequence of frames, using the previous frames (see the module).
+
+    Parameters
+    ----------
+    um_per_px : float, optional
+        Scale [µm / px]; estimated on the first frame when None and then kept.
+    method : str, default "auto"
+        Detection method (:data:`calibration.pipeline.METHODS`).
+    species : str, default "porcine"
+        Species preset (scale estimation and checks).
+    config : TrackConfig, optional
+        Tracking settings.
+    """
+
+    def __init__(
+        self,
+        um_per_px: float | None = None,
+        *,
+        method: str = "auto",
+        species: str = "porcine",
+        config: TrackConfig | None = None,
+    ) -> None:
+        self.um_per_px = um_per_px
+        self.method = method
+        self.species = species
+        self.config = config or TrackConfig()
+        self._last: dict[str, Any] = dict.fromkeys(STEPS)
+        self._lost = dict.fromkeys(STEPS, 0)
+        self._omega_deg = 0.0
+
+    def update(self, frame: NDArray[Any]) -> Detection:
+        """Detect one frame and fuse it with the track.
+
+        Parameters
+        ----------
+        frame : ndarray
+            The next frame (as :func:`calibration.pipeline.detect` accepts).
+
+        Returns
+        -------
+        Detection
+            The tracked result: smoothed where detected, predicted (status ``"predicted: ..."``)
+            where missing for at most ``max_lost_frames`` frames.
+        """
+        det = detect(
+            frame,
+            self.um_per_px,
+            method=self.method,
+            species=self.species,
+            radius_range_um=self._radius_range(),
+        )
+        self.um_per_px = det.um_per_px
+        fused: dict[str, Any] = {}
+        status: dict[str, str] = {}
+        for k in STEPS:
+            fused[k], status[k] = self._fuse(k, getattr(det, k), det.status.get(k, "ok"))
+        return dataclasses.replace(det, status=status, **fused)
+
+    def _radius_range(self) -> tuple[float, float]:
+        """The cytoplasm's radius range: near the previous radius once the track has one."""
+        c = self._last["cytoplasm"]
+        if c is None or self.um_per_px is None:
+            return CYTOPLASM_RADIUS_UM
+        r = c.radius_px * self.um_per_px
+        w = self.config.radius_window
+        return (max(1.0, r * (1 - w)), r * (1 + w))
+
+    def _fuse(self, key: str, new: Any, reason: str) -> tuple[Any, str]:
+        """Fuse one structure's detection with its track; returns (result, status)."""
+        prev = self._last[key]
+        if new is not None and prev is not None and not self._plausible(key, new, prev):
+            reason = f"{key.replace('_', ' ')} jumped away from its track"
+            new = None
+        if new is None:
+            self._lost[key] += 1
+            if prev is None or self._lost[key] > self.config.max_lost_frames:
+                self._last[key] = None
+                return None, reason
+            pred = self._predict(key, prev)
+            self._last[key] = pred
+            return pred, f"predicted: {reason}"
+        self._lost[key] = 0
+        out = new if prev is None else self._smooth(key, new, prev)
+        self._last[key] = out
+        return out, "ok"
+
+    def _plausible(self, key: str, new: Any, prev: Any) -> bool:
+        """Whether a detection is within the gates of its prediction."""
+        s = self.um_per_px or 1.0
+        if key == "cytoplasm":
+            d = math.dist(new.center_px, prev.center_px) * s
+            return d <= self.config.gate_center_um
+        if key == "polar_body":
+            pred = prev.angle_deg + self._omega_deg
+            return abs(_wrap_deg(new.angle_deg - pred)) <= self.config.gate_angle_deg
+        return True
+
+    def _predict(self, key: str, prev: Any) -> Any:
+        """The structure one frame on: the polar body turns on at its angular velocity."""
+        if key != "polar_body":
+            return prev
+        c = self._last["cytoplasm"]
+        angle = _wrap_deg(prev.angle_deg + self._omega_deg)
+        if c is None:
+            return dataclasses.replace(prev, angle_deg=angle)
+        d = math.dist(prev.center_px, c.center_px)
+        a = math.radians(angle)
+        center = (c.center_px[0] + d * math.cos(a), c.center_px[1] - d * math.sin(a))
+        return dataclasses.replace(prev, angle_deg=angle, center_px=center)
+
+    def _smooth(self, key: str, new: Any, prev: Any) -> Any:
+        """Exponential smoothing of positions and sizes; alpha-beta filter of the angle."""
+        a = self.config.smoothing
+        changes: dict[str, Any] = {}
+        for f in dataclasses.fields(new):
+            v, p = getattr(new, f.name), getattr(prev, f.name)
+            if f.name in ("center_px", "tip_px", "upper_left_px", "axes_px", "bbox_px"):
+                changes[f.name] = tuple(a * x + (1 - a) * y for x, y in zip(v, p, strict=True))
+            elif f.name in ("radius_px", "outer_diameter_px"):
+                changes[f.name] = a * v + (1 - a) * p
+        if key == "polar_body":
+            pred = prev.angle_deg + self._omega_deg
+            err = _wrap_deg(new.angle_deg - pred)
+            changes["angle_deg"] = _wrap_deg(pred + self.config.angle_gain * err)
+            self._omega_deg += self.config.velocity_gain * err
+            changes["center_px"] = new.center_px
+        elif key == "zona":
+            changes["angle_deg"] = new.angle_deg
+        return dataclasses.replace(new, **changes)
+
+
+def angles_deg(detections: list[Detection]) -> NDArray[np.float64]:
+    """The polar body's angle of each detection [deg] (NaN where none)."""
+    return np.array(
+        [np.nan if d.polar_body is None else d.polar_body.angle_deg for d in detections]
+    )
+
+
+def detect_video(
+    path: str | Path,
+    um_per_px: float | None = None,
+    *,
+    method: str = "auto",
+    species: str = "porcine",
+    every: int = 1,
+    max_frames: int | None = None,
+    config: TrackConfig | None = None,
+) -> Iterator[tuple[int, Detection]]:
+    """Track the cell through every ``every``-th frame of a video (see :class:`Tracker`).
+
+    Parameters
+    ----------
+    path : path-like
+        Video file readable by OpenCV (or an animated GIF).
+    um_per_px : float, optional
+        Scale [µm / px]; estimated on the first frame when None.
+    method : str, default "auto"
+        Detection method.
+    species : str, default "porcine"
+        Species preset.
+    every : int, default 1
+        Frame stride.
+    max_frames : int, optional
+        Stop after this many detected frames.
+    config : TrackConfig, optional
+        Tracking settings.
+
+    Yields
+    ------
+    tuple of (int, Detection)
+        Frame index and its tracked detection.
+
+    Raises
+    ------
+    CellsimError
+        If the file cannot be opened as a video.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"video {str(p)!r} not found")
+    tracker = Tracker(um_per_px, method=method, species=species, config=config)
+    count = 0
+    for i, frame in _iter_frames(p):
+        if i % max(1, every):
+            continue
+        yield i, tracker.update(frame)
+        count += 1
+        if max_frames is not None and count >= max_frames:
+            break
+
+
+def _iter_frames(p: Path) -> Iterator[tuple[int, NDArray[Any]]]:
+    if p.suffix.lower() == ".gif":
+        import imageio.v3 as iio
+
+        try:
+            for i, fr in enumerate(iio.imiter(p)):
+                yield i, cv2.cvtColor(np.asarray(fr)[..., :3], cv2.COLOR_RGB2BGR)
+        except (OSError, ValueError) as exc:
+            raise CellsimError(f"cannot read video {str(p)!r}: {exc}") from None
+        return
+    cap = cv2.VideoCapture(str(p))
+    if not cap.isOpened():
+        raise CellsimError(f"cannot open video {str(p)!r} (unsupported or corrupt)")
+    try:
+        i = 0
+        while True:
+            ok, fr = cap.read()
+            if not ok:
+                break
+            yield i, fr
+            i += 1
+        if i == 0:
+            raise CellsimError(f"video {str(p)!r} has no readable frames")
+    finally:
+        cap.release()
+
+
+def video_csv(rows: list[tuple[int, Detection]], fps: float | None = None) -> str:
+    """Per-frame CSV of a video's polar-body angle and tip position (for tracking a rotation).
+
+    Parameters
+    ----------
+    rows : list of (int, Detection)
+        Output of :func:`detect_video`.
+    fps : float, optional
+        Frame rate, for a ``time_s`` column.
+
+    Returns
+    -------
+    str
+        CSV text with columns ``frame, time_s, polar_angle_deg, tip_x_um, tip_y_um, status``;
+        positions in the world frame of each frame's zona (empty where not found).
+    """
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\n")
+    wr.writerow(["frame", "time_s", "polar_angle_deg", "tip_x_um", "tip_y_um", "status"])
+    for i, det in rows:
+        ang = "" if det.polar_body is None else f"{det.polar_body.angle_deg:.3f}"
+        tx = ty = ""
+        if det.injection_pipette is not None and det.zona is not None:
+            s = det.um_per_px
+            cx, cy = det.zona.center_px
+            px, py = det.injection_pipette.tip_px
+            tx, ty = f"{(px - cx) * s:.3f}", f"{-(py - cy) * s:.3f}"
+        t = "" if not fps else f"{i / fps:.4f}"
+        status = "ok" if det.ok else det.failures[0]
+        wr.writerow([i, t, ang, tx, ty, status])
+    return buf.getvalue()
