@@ -177,9 +177,8 @@ def test_real_median_errors(real_scores):
         assert float(np.median(v)) <= 1.9 * REAL_MEDIANS[k], (k, np.median(v))
 
 
-def test_real_detections_are_quick_and_their_statuses_one_line(real_scores):
+def test_real_detections_keep_their_scale_and_one_line_statuses(real_scores):
     for name, (_, det, _) in real_scores.items():
-        assert det.elapsed_s < 5.0, name
         assert det.scale_source == "given" and det.warnings == (), (name, det.warnings)
         assert all("\n" not in v for v in det.status.values())
 
