@@ -41,14 +41,16 @@ from numpy.typing import NDArray
 from calibration.cell import find_cytoplasm, find_zona
 from calibration.detect import (
     CYTOPLASM_RADIUS_UM,
+    Cytoplasm,
     DetectionError,
     HoldingPipette,
     InjectionPipette,
+    Zona,
     _check_scale,
     as_gray,
 )
 from calibration.glass import find_holding_pipette, find_injection_pipette
-from calibration.polar_body import find_polar_body
+from calibration.polar_body import PolarBody, find_polar_body
 from cellsim.errors import CellsimError
 from cellsim.params import load_preset
 from cellsim.scene import Scene
@@ -124,11 +126,11 @@ class Detection:
 
     um_per_px: float
     image_shape: tuple[int, int]
-    cytoplasm: Any = None
-    holding_pipette: Any = None
-    injection_pipette: Any = None
-    zona: Any = None
-    polar_body: Any = None
+    cytoplasm: Cytoplasm | None = None
+    holding_pipette: HoldingPipette | None = None
+    injection_pipette: InjectionPipette | None = None
+    zona: Zona | None = None
+    polar_body: PolarBody | None = None
     status: Mapping[str, str] = field(default_factory=dict)
     elapsed_s: float = 0.0
     scale_source: str = "given"
