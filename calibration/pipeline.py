@@ -594,8 +594,8 @@ def draw_overlay(image: NDArray[Any], det: Detection) -> NDArray[np.uint8]:
     if det.polar_body is not None:
         p = det.polar_body
         cv2.circle(bgr, pt(p.center_px), round(p.radius_px * k), (255, 0, 255), 1, aa, sh)
-        if det.zona is not None:
-            cv2.line(bgr, pt(det.zona.center_px), pt(p.center_px), (255, 0, 255), 1, aa, sh)
+        if det.cytoplasm is not None:  # its angle is measured about the cytoplasm's centre
+            cv2.line(bgr, pt(det.cytoplasm.center_px), pt(p.center_px), (255, 0, 255), 1, aa, sh)
     y = 16
     for msg in det.failures:
         cv2.putText(bgr, msg[:100], (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 255), 1, aa)
