@@ -12,7 +12,8 @@ polar body need the cytoplasm). Two methods find the structures:
   fitted on its masks;
 * ``"auto"`` (the default, the best of the three on the real development images): the classical
   steps, and where they find no polar body the network's, if it is confident
-  (:data:`LEARNED_POLAR_BODY_SCORE`). torch is imported only then.
+  (:data:`LEARNED_POLAR_BODY_SCORE`); the network runs through OpenCV (its ONNX export), so
+  torch is not imported.
 
 The scale may be left out: it is then estimated from the cytoplasm's size in pixels and the
 species' cytoplasm diameter (:func:`estimate_scale`). A given scale at which the cell's size is

@@ -17,12 +17,16 @@ of 12 crops of 144 x 144 px, one CPU thread, 23 min wall time on a shared 2-core
 
     cellsim calibrate train-segmenter --seed 0
 
-torch is imported lazily, inside the functions that need it.
+Training also exports the network to ONNX (``segmenter.onnx`` beside the checkpoint), which
+detection runs through OpenCV's dnn module (:class:`OnnxSegmenter`): the same probabilities, and
+detection never imports torch. torch is imported lazily, only to train, to export or to run a
+checkpoint given by path.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import time
 from dataclasses import dataclass
@@ -36,6 +40,7 @@ from numpy.typing import NDArray
 
 from calibration.detect import Cytoplasm, HoldingPipette, InjectionPipette, Zona
 from calibration.polar_body import PolarBody
+from cellsim.errors import CellsimError
 
 __all__ = [
     "STRUCTURES",
@@ -526,7 +531,10 @@ def train_segmenter(
     Returns
     -------
     dict
-        ``losses`` (per update), ``val_iou`` (per class), ``wall_s``, ``n_params``.
+        ``losses`` (per update), ``val_iou`` (per class), ``wall_s``, ``n_params`` and
+        ``onnx_path``: the network exported next to the checkpoint for detection without torch
+        (:class:`OnnxSegmenter`), when the architecture is the default and the ``onnx`` package
+        is installed; else None.
     """
     torch = _torch()
     cfg, net = config or TrainConfig(), net or NetConfig()
@@ -559,18 +567,115 @@ def train_segmenter(
         ),
     }
     _save_checkpoint(out_path, model, net, cfg, meta)
+    onnx_path = None
+    if net == NetConfig() and importlib.util.find_spec("onnx") is not None:
+        onnx_path = export_onnx(Segmenter(model, net, meta), Path(out_path).with_suffix(".onnx"))
     _CACHE.clear()
-    return {"losses": losses, "val_iou": val_iou, "wall_s": wall, "n_params": n_params}
+    return {
+        "losses": losses,
+        "val_iou": val_iou,
+        "wall_s": wall,
+        "n_params": n_params,
+        "onnx_path": onnx_path,
+    }
 
 
-_CACHE: dict[str, Segmenter] = {}
+def default_onnx_path() -> Path:
+    """Path of the shipped network exported to ONNX (run by OpenCV, without torch)."""
+    return default_weights_path().with_suffix(".onnx")
 
 
-def _cached(path: str | Path | None) -> Segmenter:
-    """The segmenter of ``path`` (default: shipped), loaded once per process."""
+def export_onnx(segmenter: Segmenter, out_path: str | Path) -> Path:
+    """Export a segmenter of the default architecture to ONNX, for :class:`OnnxSegmenter`.
+
+    Parameters
+    ----------
+    segmenter : Segmenter
+        The network; its :class:`NetConfig` must be the default (the ONNX file carries no
+        configuration, and :class:`OnnxSegmenter` assumes the default's input scale).
+    out_path : path-like
+        The ``.onnx`` file to write.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    CellsimError
+        If the ``onnx`` package (needed by torch's exporter) is missing.
+    ValueError
+        If the network's configuration is not the default.
+    """
+    torch = _torch()
+    if segmenter.net != NetConfig():
+        raise ValueError("export_onnx: only the default NetConfig can be exported")
+    try:
+        import onnx  # noqa: F401  (torch's exporter needs it)
+    except ImportError:
+        raise CellsimError(
+            "exporting the segmenter to ONNX needs the onnx package: pip install onnx"
+        ) from None
+    out = Path(out_path)
+    m = segmenter.model.eval()
+    side = 4 * segmenter.net.multiple_px
+    x = torch.zeros(1, 1, side, side)
+    torch.onnx.export(
+        m, x, str(out), dynamo=False, input_names=["x"], output_names=["logits"],
+        dynamic_axes={"x": {2: "h", 3: "w"}, "logits": {2: "h", 3: "w"}}, opset_version=17,
+    )  # fmt: skip
+    return out
+
+
+class OnnxSegmenter:
+    """The exported network run by OpenCV's dnn module: the same predictions, no torch.
+
+    Parameters
+    ----------
+    path : path-like
+        An ``.onnx`` file written by :func:`export_onnx`.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"segmenter weights not found: {p}")
+        self.net = NetConfig()
+        self._dnn = cv2.dnn.readNetFromONNX(str(p))
+
+    def scale_factor(self, um_per_px: float) -> float:
+        """Resampling factor from the input image to the network scale."""
+        return float(um_per_px) / self.net.net_um_per_px
+
+    def predict(self, gray: NDArray[Any], um_per_px: float) -> NDArray[np.float32]:
+        """Class probabilities at the network scale, as :meth:`Segmenter.predict`."""
+        if not (math.isfinite(um_per_px) and um_per_px > 0):
+            raise ValueError(f"um_per_px: expected a positive number, got {um_per_px!r}")
+        x = normalise(_resample(_gray(gray), self.scale_factor(um_per_px)))
+        h, w = x.shape
+        xp = _pad_to(x, self.net.multiple_px)
+        self._dnn.setInput(np.ascontiguousarray(xp[None, None], dtype=np.float32))
+        logits = self._dnn.forward()[0, :, :h, :w]
+        e = np.exp(logits - logits.max(axis=0, keepdims=True))
+        return (e / e.sum(axis=0, keepdims=True)).astype(np.float32)
+
+
+_CACHE: dict[str, Segmenter | OnnxSegmenter] = {}
+
+
+def _cached(path: str | Path | None) -> Segmenter | OnnxSegmenter:
+    """The segmenter of ``path``, loaded once per process.
+
+    With no path, the shipped network runs through OpenCV (:class:`OnnxSegmenter`) when its
+    ONNX export is there, so that detection never imports torch; a ``.onnx`` path does the same;
+    any other path is a torch checkpoint.
+    """
+    if path is None and default_onnx_path().is_file():
+        path = default_onnx_path()
     key = str(Path(path) if path is not None else default_weights_path())
     if key not in _CACHE:
-        _CACHE[key] = Segmenter.load(key)
+        is_onnx = key.endswith(".onnx")
+        _CACHE[key] = OnnxSegmenter(key) if is_onnx else Segmenter.load(key)
     return _CACHE[key]
 
 

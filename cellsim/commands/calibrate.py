@@ -458,6 +458,10 @@ def run_train(args: argparse.Namespace) -> int:
     res = train_segmenter(out, seed=args.seed, config=cfg, progress=_progress(args))
     iou = ", ".join(f"{k} {v:.2f}" for k, v in res["val_iou"].items())
     print(f"wrote {out}: {cfg.updates} updates in {res['wall_s']:.0f} s; validation IoU {iou}")
+    if res["onnx_path"] is not None:
+        print(f"wrote {res['onnx_path']} (the network for detection, run without torch)")
+    else:
+        print("no ONNX export (pip install onnx): detection with these weights imports torch")
     return 0
 
 

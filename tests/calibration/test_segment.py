@@ -73,3 +73,46 @@ def test_blank_image_reports_nothing(shipped):
     for key in STRUCTURES:
         assert res[key] is None
         assert status[key].startswith(key.replace("_", " ") + " not found: ")
+
+
+def test_the_onnx_export_predicts_what_the_checkpoint_does(shipped):
+    from calibration.segment import OnnxSegmenter, default_onnx_path
+
+    if not default_onnx_path().is_file():
+        pytest.skip("the shipped ONNX export is absent")
+    rng = np.random.default_rng([2, 10_011])
+    si = synthesize(rng, random_style(rng, species="mouse"), species="mouse")
+    s = si.style.um_per_px
+    ref = shipped.predict(si.image, s)
+    out = OnnxSegmenter(default_onnx_path()).predict(si.image, s)
+    assert out.shape == ref.shape
+    assert float(np.abs(out - ref).max()) < 1e-4
+
+
+def test_only_the_default_architecture_is_exported(tmp_path):
+    from calibration.segment import _build_unet, export_onnx
+
+    seg = Segmenter(_build_unet(TINY_NET.channels), TINY_NET)
+    with pytest.raises(ValueError, match="default NetConfig"):
+        export_onnx(seg, tmp_path / "tiny.onnx")
+
+
+def test_learned_detection_does_not_import_torch():
+    import subprocess
+    import sys
+
+    from calibration.segment import default_onnx_path
+
+    if not default_onnx_path().is_file():
+        pytest.skip("the shipped ONNX export is absent")
+    code = (
+        "import sys, numpy as np\n"
+        "from calibration.pipeline import detect\n"
+        "from calibration.synth import synthesize\n"
+        "si = synthesize(np.random.default_rng(5), shape=(300, 400))\n"
+        "det = detect(si.image, si.style.um_per_px, method='learned')\n"
+        "assert det.cytoplasm is not None, det.status\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr[-500:]
