@@ -14,11 +14,15 @@ and the steps rest on those alone:
 Step 1 scores every circle of the accepted radii on a coarse grid by the ring's edge energy minus
 that of the rings 5 µm inside and outside it, plus the drop of texture across it (both are
 correlations with ring kernels, so the whole grid costs a few filters), refines the best few
-circles at 1 µm per pixel by sampling the same score on rays, and keeps the one whose score is
-the most significant (score times the root of the radius). Step 4 walks outward from the
-cytoplasm along rays and takes, in each, the outermost ring of edge energy that is still
-concentric with the cell (the zona's outer edge; its darker inner ring lies inside it), then fits
-an ellipse with outlier rejection. Rays blocked by a pipette or leaving the image are dropped.
+circles at 1 µm per pixel by sampling the same score on rays, and keeps the most significant one
+(its score, times the root of its radius, times the eighth power of the fraction of rays on which
+the ring stands out).
+
+Step 4 unwraps the edge energy along 120 rays from the cytoplasm, takes the ring of the median
+radial profile that a prior on the zona's size favours (its outer edge is faint, and the zona's
+inner ring, a halo or cumulus cells give rings of their own), and fits an ellipse with outlier
+rejection to each ray's edge near that radius. Rays blocked by a pipette or leaving the image are
+dropped.
 
 All lengths are micrometres, converted with the image's scale.
 """
