@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from calibration.pipeline import angle_error_deg
 from cellsim.errors import CellsimError
 
 __all__ = ["STRUCTURES", "load_labels", "score_labelled", "synthetic_errors"]
@@ -59,10 +60,6 @@ def load_labels(folder: str | Path) -> list[dict[str, Any]]:
 def _angle_about(p: Any, c: Any) -> float:
     """World angle [deg] of image point ``p`` about ``c`` (image y down)."""
     return math.degrees(math.atan2(-(p[1] - c[1]), p[0] - c[0]))
-
-
-def _angle_diff(a: float, b: float) -> float:
-    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 def _errors(key: str, det: Mapping[str, Any], lab: Mapping[str, Any], r_cyto: float) -> dict:
@@ -125,7 +122,7 @@ def score_labelled(detection: Mapping[str, Any], entry: Mapping[str, Any]) -> di
             continue
         res.update(_errors(key, det, lab, r_cyto))
         if key == "polar_body":
-            res["angle_deg"] = _angle_diff(
+            res["angle_deg"] = angle_error_deg(
                 _angle_about(det["center_px"], c_lab), _angle_about(lab["center_px"], c_lab)
             )
         pairs = [v for v in res.values() if isinstance(v, tuple)]
@@ -169,5 +166,5 @@ def synthetic_errors(detection: Any, truth: Mapping[str, Any]) -> dict[str, floa
         e["tip_um"] = math.dist(n.tip_px, t["tip_px"]) * s
     p, t = detection.polar_body, truth.get("polar_body")
     if p is not None and t is not None:
-        e["pb_deg"] = _angle_diff(p.angle_deg, t["angle_deg"])
+        e["pb_deg"] = angle_error_deg(p.angle_deg, t["angle_deg"])
     return e

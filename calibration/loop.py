@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibration.abstract import DEFAULT_TIP_UM
+from calibration.pipeline import angle_error_deg
 from calibration.synth import (
     Geometry,
     HoldingGlass,
@@ -50,9 +51,10 @@ from calibration.synth import (
     random_style,
     synthesize,
 )
+from cellsim.env import state_fields
 from cellsim.params import SimParams, load_preset
 from cellsim.render import FRAME_SIZE_PX, FrameRenderer
-from cellsim.task import FIELD_OF_VIEW_UM, edge_margin_um
+from cellsim.task import FIELD_OF_VIEW_UM
 from cellsim.world import MoveResult, World, WorldState
 
 __all__ = [
@@ -334,11 +336,6 @@ def _angle_deg(dx_px: float, dy_px: float) -> float:
     return math.degrees(math.atan2(-dy_px, dx_px))
 
 
-def _angle_error_deg(a_deg: float, b_deg: float) -> float:
-    """Absolute difference of two directions [deg], in [0, 180]."""
-    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
-
-
 def perceive(det: Any, previous: Perception) -> Perception:
     """Merge one frame's detection into the perception, each lost structure keeping its value.
 
@@ -382,22 +379,10 @@ def perceive(det: Any, previous: Perception) -> Perception:
 def state_vector(world: World, contact: MoveResult | None) -> NDArray[np.float32]:
     """The 13 fields of :data:`cellsim.env.STATE_FIELDS` for a world and its contact.
 
-    The same layout and scaling as :meth:`cellsim.env.CellRotationEnv.state_vector`.
+    The same layout and scaling as :meth:`cellsim.env.CellRotationEnv.state_vector`
+    (:func:`cellsim.env.state_fields`).
     """
-    x, y = world.tip_um
-    phi, th = world.polar_angle_rad, world.major_axis_angle_rad
-    p = world.params.cell
-    on = contact is not None and contact.in_contact
-    alpha = contact.contact_angle_rad if on else 0.0
-    vec = (
-        x / 100.0, y / 100.0, math.cos(phi), math.sin(phi),
-        p.semi_major_um / 100.0, p.semi_minor_um / 100.0,
-        math.cos(2.0 * th), math.sin(2.0 * th),
-        (contact.indentation_um / 10.0) if on else 0.0, 1.0 if on else 0.0,
-        math.cos(alpha) if on else 0.0, math.sin(alpha) if on else 0.0,
-        edge_margin_um(world.tip_um) / 10.0,
-    )  # fmt: skip
-    return np.array(vec, dtype=np.float32)
+    return np.array(state_fields(world, contact), dtype=np.float32)
 
 
 class PerceivedWorld:
@@ -605,7 +590,7 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _info(self, info: dict[str, Any], truth: World) -> dict[str, Any]:
         p = self._perception
         tip_err = math.dist(p.tip_um, truth.tip_um)
-        polar_err = _angle_error_deg(p.polar_angle_deg, math.degrees(truth.polar_angle_rad))
+        polar_err = angle_error_deg(p.polar_angle_deg, math.degrees(truth.polar_angle_rad))
         self._stats = self._stats.add(bool(p.lost), tip_err, polar_err)
         return {
             **info,

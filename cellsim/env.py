@@ -33,7 +33,7 @@ from cellsim.task import (
 )
 from cellsim.world import MoveResult, World
 
-__all__ = ["MEMORY_FIELDS", "RESET_OPTIONS", "STATE_FIELDS", "CellRotationEnv"]
+__all__ = ["MEMORY_FIELDS", "RESET_OPTIONS", "STATE_FIELDS", "CellRotationEnv", "state_fields"]
 
 RENDER_SIZE_PX = 400
 """Side of the colour view of ``render_mode="rgb_array"`` and ``"human"`` [px]."""
@@ -82,6 +82,38 @@ def _finite(name: str, value: Any) -> float:
     if not math.isfinite(v):
         raise ValueError(f"reset option {name}: expected a finite number, got {value!r}")
     return v
+
+
+def state_fields(world: World, contact: MoveResult | None) -> tuple[float, ...]:
+    """The 13 fields of :data:`STATE_FIELDS` for a world and its last move's contact.
+
+    Parameters
+    ----------
+    world : World
+        The scene (tip, polar angle, cell axes and orientation).
+    contact : MoveResult, optional
+        The last move (None before the first).
+
+    Returns
+    -------
+    tuple of float
+        Scaled as the state observation: positions and axes in units of 100 µm, the
+        indentation and the edge margin in units of 10 µm, angles as cosine and sine.
+    """
+    x, y = world.tip_um
+    phi = world.polar_angle_rad
+    th = world.major_axis_angle_rad
+    p = world.params.cell
+    on = contact is not None and contact.in_contact
+    alpha = contact.contact_angle_rad if on else 0.0
+    return (
+        x / 100.0, y / 100.0, math.cos(phi), math.sin(phi),
+        p.semi_major_um / 100.0, p.semi_minor_um / 100.0,
+        math.cos(2.0 * th), math.sin(2.0 * th),
+        (contact.indentation_um / 10.0) if on else 0.0, 1.0 if on else 0.0,
+        math.cos(alpha) if on else 0.0, math.sin(alpha) if on else 0.0,
+        edge_margin_um(world.tip_um) / 10.0,
+    )  # fmt: skip
 
 
 class CellRotationEnv(gym.Env):
@@ -373,22 +405,7 @@ class CellRotationEnv(gym.Env):
         simulator's label of the frame the agent sees, as a perception model's training target
         (``agents.dqn.estimator``); it is not part of the pixel observation.
         """
-        world = self.world
-        m = self._last
-        x, y = world.tip_um
-        phi = world.polar_angle_rad
-        th = world.major_axis_angle_rad
-        p = world.params.cell
-        contact = m is not None and m.in_contact
-        alpha = m.contact_angle_rad if contact else 0.0
-        vec = (
-            x / 100.0, y / 100.0, math.cos(phi), math.sin(phi),
-            p.semi_major_um / 100.0, p.semi_minor_um / 100.0,
-            math.cos(2.0 * th), math.sin(2.0 * th),
-            (m.indentation_um / 10.0) if contact else 0.0, 1.0 if contact else 0.0,
-            math.cos(alpha) if contact else 0.0, math.sin(alpha) if contact else 0.0,
-            edge_margin_um(world.tip_um) / 10.0,
-        )  # fmt: skip
+        vec = state_fields(self.world, self._last)
         if self.stroke_memory:
             vec = vec + tuple(self._memory)
         return np.array(vec, dtype=np.float32)
