@@ -46,7 +46,7 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "mean_total_indentation_um",
     "episodes",
 )
-"""Keys of :meth:`EvalReport.summary` (the ``cellsim evaluate --json`` keys of DESIGN.md)."""
+"""Keys of :meth:`EvalReport.summary` (the keys of ``cellsim evaluate --json``)."""
 
 VISION_SUMMARY_KEYS: tuple[str, ...] = (
     "vision_failure_rate",
@@ -257,7 +257,7 @@ class EvalReport:
     seed: int = 0
 
     def summary(self) -> dict[str, Any]:
-        """The metrics of DESIGN.md (``cellsim evaluate --json``), keys :data:`SUMMARY_KEYS`.
+        """The evaluation metrics (``cellsim evaluate --json``), keys :data:`SUMMARY_KEYS`.
 
         ``mean_total_force_n`` and ``mean_total_indentation_um`` are over successful episodes
         only (None when none succeeded); the other means are over all episodes. Episodes

@@ -1,8 +1,8 @@
 r"""Accuracy and speed of the vision pipeline: real hand-labelled micrographs and generated ones.
 
-Real images: a folder with ``labels.json`` (see :mod:`calibration.accuracy`; the project's
-development set lives outside the repository, at ``../shared/real-micrographs`` from its root),
-scored with one rule per structure. Generated images: N micrographs of
+Real images: a folder of hand-labelled micrographs with ``labels.json`` (see
+:mod:`calibration.accuracy`; labelled images are not part of the repository), scored with one rule
+per structure. Generated images: N micrographs of
 :mod:`calibration.synth` (all modalities and species, sizes 300-1600 px) from a seed never used
 while developing. Prints per-image pass/fail for the real set, median and 90th-percentile errors
 for both, the found and false-positive rates, the time per 640x480 image in-process, and
@@ -11,7 +11,7 @@ mechanics (the rotation threshold C) to N simulated manipulation logs.
 
 Usage::
 
-    python benchmarks/calibration_accuracy.py --real ../shared/real-micrographs \
+    python benchmarks/calibration_accuracy.py --real LABELLED_DIR \
         --n 200 --seed 2024 [--method auto|classical|learned] [--logs 10]
 """
 

@@ -2,8 +2,8 @@
 
 All parameters are frozen dataclasses whose field names carry their unit. They are validated on
 construction: a non-finite or out-of-physics value raises ``ValueError`` naming the field, the
-value and the allowed range. Values follow the paper (Section II-B, mature porcine oocytes) and
-``DESIGN.md``; two parameters the paper does not give have documented defaults:
+value and the allowed range. Values follow the paper (Section II-B, mature porcine oocytes);
+two parameters the paper does not give have documented defaults:
 
 * ``holding_inner_radius_um`` = 12.5 µm, the holding pipette's lumen radius (F_H = π R² P_H);
 * ``half_apex_deg`` = 30°, the injection pipette's half-apex angle λ in the Hertz model (Eq. 1).
