@@ -456,45 +456,62 @@ def _unknown(key: str, names: Sequence[str]) -> str:
     return f"unknown training parameter {key!r}{hint}; see cellsim train --help-params"
 
 
+def _to_bool(value: Any) -> bool:
+    if isinstance(value, str):
+        low = value.strip().lower()
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise ValueError
+    if isinstance(value, int | float) and value in (0, 1):
+        return bool(value)
+    raise ValueError
+
+
+def _to_int(value: Any) -> int:
+    if isinstance(value, bool):
+        raise ValueError
+    number = float(value.replace("_", "")) if isinstance(value, str) else float(value)
+    if not number.is_integer():
+        raise ValueError
+    return int(number)
+
+
+def _to_float(value: Any) -> float:
+    if isinstance(value, bool):
+        raise ValueError
+    return float(value.replace("_", "") if isinstance(value, str) else value)
+
+
+def _to_ints(value: Any) -> tuple[int, ...]:
+    items = value.split(",") if isinstance(value, str) else list(value)
+    return tuple(int(str(v).strip()) for v in items if str(v).strip())
+
+
+def _to_str(value: Any) -> str:
+    if not isinstance(value, str):
+        raise ValueError
+    return value
+
+
+_CONVERTERS: tuple[tuple[type, Any], ...] = (
+    (bool, _to_bool),  # before int: a bool is an int
+    (int, _to_int),
+    (float, _to_float),
+    (tuple, _to_ints),
+    (str, _to_str),
+)
+
+
 def _coerce(key: str, default: Any, value: Any) -> Any:
     """Convert ``value`` (often a string from the command line) to the type of ``default``."""
-    try:
-        if isinstance(default, bool):
-            if isinstance(value, str):
-                low = value.strip().lower()
-                if low in ("1", "true", "yes", "on"):
-                    return True
-                if low in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError
-            if isinstance(value, int | float) and value in (0, 1):
-                return bool(value)
-            if isinstance(value, bool):
-                return value
-            raise ValueError
-        if isinstance(default, int):
-            if isinstance(value, str):
-                number = float(value.replace("_", ""))
-            elif isinstance(value, bool):
-                raise ValueError
-            else:
-                number = float(value)
-            if not number.is_integer():
-                raise ValueError
-            return int(number)
-        if isinstance(default, float):
-            if isinstance(value, bool):
-                raise ValueError
-            return float(value.replace("_", "") if isinstance(value, str) else value)
-        if isinstance(default, tuple):
-            items = value.split(",") if isinstance(value, str) else list(value)
-            return tuple(int(str(v).strip()) for v in items if str(v).strip())
-        if isinstance(default, str):
-            if not isinstance(value, str):
-                raise ValueError
-            return value
-    except (TypeError, ValueError):
-        pass
+    convert = next((f for t, f in _CONVERTERS if isinstance(default, t)), None)
+    if convert is not None:
+        try:
+            return convert(value)
+        except (TypeError, ValueError):
+            pass
     kind = type(default).__name__ if not isinstance(default, tuple) else "comma-separated ints"
     raise ValueError(f"training parameter {key} = {value!r}: expected {kind}")
 
