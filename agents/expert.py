@@ -428,45 +428,19 @@ class StrokeController:
             self._plan(world, budget_steps)
             self.probe_depth_um = 0.0
             self._slide_from_rad = None
-        if self._slide_from_rad is not None:
-            # Probing: the last flat slide did not turn the cell, so the indentation is below
-            # this cell's threshold: press deeper for the rest of the episode.
-            turned = abs(mechanics.wrap_angle(world.polar_angle_rad - self._slide_from_rad))
-            if turned < PROBE_TURN_RAD and self.probe_depth_um < PROBE_MAX_UM:
-                self.probe_depth_um += self.probe_step_um
-            self._slide_from_rad = None
+        self._update_probe(world)
         plan = self.plan
         side = plan.side
         toward, away = (DOWN, UP) if side == TOP else (UP, DOWN)
         geo, tip_x, _ = self._geometry(world, side)
         target = self._target_depth(geo.threshold_um)
-        needed = self._needed_rad(world.polar_angle_rad, side if plan.slide == LEFT else -side)
-        slide_um = geo.radius_um * max(0.0, needed - _TOL_RAD) + 1.0
-        if plan.slide == LEFT:
-            at_end = tip_x - 1.0 < geo.x_min
-            start = min(geo.x_cover_max, geo.x_min + max(slide_um, 2.0))
-            in_place = tip_x >= start - 0.5
-        else:
-            at_end = tip_x + 1.0 > geo.x_cover_max
-            start = max(geo.x_min, geo.x_cover_max - max(slide_um, 2.0))
-            in_place = tip_x <= start + 0.5
+        start, at_end, in_place = self._stroke_window(world, plan, geo, tip_x)
         ready = in_place and not at_end and (geo.covered or tip_x >= geo.x_clear)
         if self.mode == "place" and ready:
             self.mode = "stroke"
         if self.mode == "stroke":
             if not at_end:
-                if plan.slide == LEFT and not geo.covered:
-                    if tip_x >= geo.x_clear and plan.entry_rad < math.pi / 2 - 1e-9:
-                        return self._approach_corner(world, plan, toward, away)
-                    if tip_x < geo.x_clear:
-                        return self._corner_slide(world, side, away, target, geo)
-                if geo.depth_um < target:
-                    return toward
-                if geo.depth_um >= target + 1.0:
-                    return away
-                if geo.covered:
-                    self._expect_turn(world)
-                return plan.slide
+                return self._stroke_action(world, plan, geo, tip_x, target, (toward, away))
             self.mode = "place"
         # "place": lift clear of the cell, move to the next stroke's start, then press (stroke).
         if geo.depth_um > -CLEARANCE_UM:
@@ -474,6 +448,56 @@ class StrokeController:
                 return away
             return RIGHT  # inside the cell's height range beside it: get out sideways first
         return RIGHT if tip_x < start else LEFT
+
+    def _update_probe(self, world: World) -> None:
+        """Probing: after a flat slide that did not turn the cell, press deeper from now on."""
+        if self._slide_from_rad is None:
+            return
+        # the indentation was below this cell's threshold: press deeper for the rest of the
+        # episode
+        turned = abs(mechanics.wrap_angle(world.polar_angle_rad - self._slide_from_rad))
+        if turned < PROBE_TURN_RAD and self.probe_depth_um < PROBE_MAX_UM:
+            self.probe_depth_um += self.probe_step_um
+        self._slide_from_rad = None
+
+    def _stroke_window(
+        self, world: World, plan: _Plan, geo: Any, tip_x: float
+    ) -> tuple[float, bool, bool]:
+        """Where the next stroke starts, whether the tip is past its end, whether it is in place."""
+        side = plan.side
+        needed = self._needed_rad(world.polar_angle_rad, side if plan.slide == LEFT else -side)
+        slide_um = geo.radius_um * max(0.0, needed - _TOL_RAD) + 1.0
+        if plan.slide == LEFT:
+            at_end = tip_x - 1.0 < geo.x_min
+            start = min(geo.x_cover_max, geo.x_min + max(slide_um, 2.0))
+            return start, at_end, tip_x >= start - 0.5
+        at_end = tip_x + 1.0 > geo.x_cover_max
+        start = max(geo.x_min, geo.x_cover_max - max(slide_um, 2.0))
+        return start, at_end, tip_x <= start + 0.5
+
+    def _stroke_action(
+        self,
+        world: World,
+        plan: _Plan,
+        geo: Any,
+        tip_x: float,
+        target: float,
+        moves: tuple[int, int],
+    ) -> int:
+        """During a stroke: reach the corner, hold the target depth, and slide."""
+        toward, away = moves
+        if plan.slide == LEFT and not geo.covered:
+            if tip_x >= geo.x_clear and plan.entry_rad < math.pi / 2 - 1e-9:
+                return self._approach_corner(world, plan, toward, away)
+            if tip_x < geo.x_clear:
+                return self._corner_slide(world, plan.side, away, target, geo)
+        if geo.depth_um < target:
+            return toward
+        if geo.depth_um >= target + 1.0:
+            return away
+        if geo.covered:
+            self._expect_turn(world)
+        return plan.slide
 
     def _approach_corner(self, world: World, plan: _Plan, toward: int, away: int) -> int:
         """Beside the cell: move to the height where the corner will enter at the entry angle."""
