@@ -71,15 +71,8 @@ def quantiles(values: list[float]) -> dict[str, float | int | None]:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Read placed tips and time the reader; print one JSON line."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tips", type=int, default=2000, help="tips placed near the edges")
-    ap.add_argument("--within-um", type=float, default=6.0)
-    ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args(argv)
-
-    rng = np.random.default_rng(args.seed)
+def placed_tips(args: argparse.Namespace, rng: np.random.Generator) -> dict:
+    """Tips placed near the edges: errors by kind and by edge, unread frames, the worst."""
     renderer, params = FrameRenderer(), SimParams()
     errors: dict[str, list[float]] = {"side": [], "corner": []}
     by_edge: dict[str, list[float]] = {e: [] for e in EDGES}  # the side tips, by edge
@@ -105,9 +98,17 @@ def main(argv: list[str] | None = None) -> int:
                     worst = {"error_um": round(read - t, 3), "edge": EDGES[edge],
                              "tip_um": [round(v, 2) for v in tip],
                              "true_um": [round(v, 2) for v in true]}  # fmt: skip
+    return {"errors": errors, "by_edge": by_edge, "unread": unread, "frames": frames,
+            "worst": worst}  # fmt: skip
 
-    # the top edge, where strokes along the top of the cell run: tips within 3 µm of it, x
-    # anywhere right of the cell (the corners near the right edge included)
+
+def top_edge(args: argparse.Namespace, rng: np.random.Generator) -> dict:
+    """The top edge, where strokes along the top of the cell run.
+
+    Tips within 3 µm of it, x anywhere right of the cell (the corners near the right edge
+    included).
+    """
+    renderer, params = FrameRenderer(), SimParams()
     top: list[tuple[float, float]] = []  # (tip x, read − true distance to the top edge)
     top_worst: dict = {"error_um": -np.inf}
     for _ in range(args.tips):
@@ -121,8 +122,16 @@ def main(argv: list[str] | None = None) -> int:
         if error > top_worst["error_um"]:
             top_worst = {"error_um": round(error, 3), "tip_um": [round(v, 2) for v in tip]}
     over = [x for x, e in top if e > 0.6]
+    return {
+        "error_um": quantiles([e for _, e in top]),
+        "over_0.6um": len(over),
+        "over_0.6um_within_5um_of_right": sum(x > X1 - 5.0 for x in over),
+        "worst": top_worst,
+    }
 
-    # speed: searching every frame afresh, and following one tip along an episode's moves
+
+def timings(args: argparse.Namespace, frames: list) -> dict:
+    """Searching every frame afresh, and following one tip along an episode's moves."""
     n_time = min(len(frames), 300)
     t0 = time.perf_counter()
     for frame in frames[:n_time]:
@@ -148,20 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         if terminated or truncated:
             env.reset()
     step_ms = (time.perf_counter() - t0) / len(actions) * 1e3
-    report = {
-        "tips": args.tips,
-        "within_um": args.within_um,
-        "seed": args.seed,
-        "unread": unread,
-        "error_um": {k: quantiles(v) for k, v in errors.items()},
-        "side_error_um_by_edge": {k: quantiles(v) for k, v in by_edge.items()},
-        "worst": worst,
-        "top_edge": {
-            "error_um": quantiles([e for _, e in top]),
-            "over_0.6um": len(over),
-            "over_0.6um_within_5um_of_right": sum(x > X1 - 5.0 for x in over),
-            "worst": top_worst,
-        },
+    return {
         "anchor_env_step_ms": round(step_ms, 3),
         "search_ms": round(search_ms, 3),
         "search_per_env_step": round(search_ms / step_ms, 2),
@@ -169,6 +165,30 @@ def main(argv: list[str] | None = None) -> int:
         "follow_per_env_step": round(follow_ms / step_ms, 2),
         "followed_frames": len(followed),
         "followed_searches": reader.searches,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Read placed tips and time the reader; print one JSON line."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tips", type=int, default=2000, help="tips placed near the edges")
+    ap.add_argument("--within-um", type=float, default=6.0)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+
+    rng = np.random.default_rng(args.seed)
+    placed = placed_tips(args, rng)
+    top = top_edge(args, rng)
+    report = {
+        "tips": args.tips,
+        "within_um": args.within_um,
+        "seed": args.seed,
+        "unread": placed["unread"],
+        "error_um": {k: quantiles(v) for k, v in placed["errors"].items()},
+        "side_error_um_by_edge": {k: quantiles(v) for k, v in placed["by_edge"].items()},
+        "worst": placed["worst"],
+        "top_edge": top,
+        **timings(args, placed["frames"]),
     }
     print(json.dumps(report))
     return 0

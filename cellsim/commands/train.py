@@ -111,8 +111,38 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise CellsimError("--out DIR is required")
-    from agents.dqn.config import VARIANTS, budget_hint, build_config, parse_overrides
+    from agents.dqn.config import build_config
     from agents.dqn.train import train
+
+    cfg = build_config(args.preset, args.obs, args.config, _overrides(args))
+    out = Path(args.out)
+    _check_out(out, args.resume)
+    verbose = not args.quiet
+
+    def say(msg: str) -> None:
+        if verbose:
+            print(msg, file=sys.stderr, flush=True)
+
+    result = train(
+        cfg,
+        out,
+        demos=_demos(args, cfg, out, say),
+        resume=args.resume,
+        progress=verbose and sys.stderr.isatty(),
+        tensorboard=args.tensorboard,
+        log=say,
+    )
+    if args.json:
+        print(json.dumps(result.summary, indent=2))
+    else:
+        _report(args, cfg, out, result)
+    return 0
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, object]:
+    """The ``--set`` overrides plus those that ``--variant`` and ``--seed`` imply."""
+    from agents.dqn.config import VARIANTS, parse_overrides
+    from cellsim.errors import CellsimError
 
     overrides: dict[str, object] = dict(parse_overrides(args.overrides))
     if args.variant is not None:
@@ -121,17 +151,24 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise CellsimError(f"--seed {args.seed}: must be ≥ 0")
         overrides["seed"] = args.seed
-    cfg = build_config(args.preset, args.obs, args.config, overrides)
-    out = Path(args.out)
+    return overrides
+
+
+def _check_out(out: Any, resume: bool) -> None:
+    """Refuse an ``--out`` that is a file, or that holds a run when not resuming."""
+    from cellsim.errors import CellsimError
+
     if out.exists() and not out.is_dir():
         raise CellsimError(f"--out {out}: exists and is not a directory")
-    if not args.resume and (out / "model.pt").exists():
+    if not resume and (out / "model.pt").exists():
         raise CellsimError(f"{out} already holds a run (model.pt): use --resume or another --out")
-    verbose = not args.quiet
 
-    def say(msg: str) -> None:
-        if verbose:
-            print(msg, file=sys.stderr, flush=True)
+
+def _demos(args: argparse.Namespace, cfg: Any, out: Any, say: Any) -> Any:
+    """The demonstrations file: ``--demos``, one an interrupted run recorded, or a new one."""
+    from pathlib import Path
+
+    from cellsim.errors import CellsimError
 
     demos = Path(args.demos) if args.demos else None
     if demos is not None and not demos.is_file():
@@ -142,50 +179,46 @@ def run(args: argparse.Namespace) -> int:
         demos = out / "demos.npz"
         say(f"recording {cfg.demo_episodes} demonstration episodes with {cfg.demo_policy}")
         _record_demos(cfg, demos, args.quiet)
-    result = train(
-        cfg,
-        out,
-        demos=demos,
-        resume=args.resume,
-        progress=verbose and sys.stderr.isatty(),
-        tensorboard=args.tensorboard,
-        log=say,
+    return demos
+
+
+def _report(args: argparse.Namespace, cfg: Any, out: Any, result: Any) -> None:
+    """The lines printed at the end of a run without ``--json``."""
+    from agents.dqn.config import budget_hint
+
+    s = result.summary
+    rate = s.get("last_100_success_rate")
+    shown = "n/a" if rate is None else f"{rate:.0%}"
+    print(f"checkpoint: {result.checkpoint}")
+    if result.policy_path != result.checkpoint:
+        print(f"best:       {result.policy_path} ({_best_what(s)})")
+    print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
+    print(f"success rate over the last 100 training episodes: {shown}")
+    print(f"evaluate with: cellsim evaluate --policy {result.policy_path} --episodes 1000")
+    hint = budget_hint(args.preset, args.obs, s, cfg.time_limit_min)
+    if hint:
+        print(f"note: {hint}")
+
+
+def _best_what(s: dict[str, Any]) -> str:
+    """What ``best.pt`` holds, for the report."""
+    c = s["counters"]
+    members = s.get("ensemble_episodes")
+    if not members:
+        return (
+            f"greedy success {c['best_success']:.0%} on the held-out evaluation episodes, after"
+            f" training episode {c['best_episode']}"
+        )
+    what = "the final network"
+    if len(members) > 1:
+        others = ", ".join(map(str, members[1:]))
+        what = (
+            f"mean Q-values of {len(members)} networks: the final one and the"
+            f" best-evaluated after training episode(s) {others}"
+        )
+    return (
+        f"{what}; best greedy success {c['best_success']:.0%} on the held-out evaluation episodes"
     )
-    if args.json:
-        print(json.dumps(result.summary, indent=2))
-    else:
-        s = result.summary
-        rate = s.get("last_100_success_rate")
-        shown = "n/a" if rate is None else f"{rate:.0%}"
-        print(f"checkpoint: {result.checkpoint}")
-        if result.policy_path != result.checkpoint:
-            c = s["counters"]
-            members = s.get("ensemble_episodes")
-            if members:
-                what = "the final network"
-                if len(members) > 1:
-                    others = ", ".join(map(str, members[1:]))
-                    what = (
-                        f"mean Q-values of {len(members)} networks: the final one and the"
-                        f" best-evaluated after training episode(s) {others}"
-                    )
-                print(
-                    f"best:       {result.policy_path} ({what}; best greedy success "
-                    f"{c['best_success']:.0%} on the held-out evaluation episodes)"
-                )
-            else:
-                print(
-                    f"best:       {result.policy_path} (greedy success {c['best_success']:.0%} on"
-                    " the held-out evaluation episodes, after training episode"
-                    f" {c['best_episode']})"
-                )
-        print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
-        print(f"success rate over the last 100 training episodes: {shown}")
-        print(f"evaluate with: cellsim evaluate --policy {result.policy_path} --episodes 1000")
-        hint = budget_hint(args.preset, args.obs, s, cfg.time_limit_min)
-        if hint:
-            print(f"note: {hint}")
-    return 0
 
 
 DEMO_SEED_OFFSET = 10_000
