@@ -286,7 +286,12 @@ def run_detect(args: argparse.Namespace) -> int:
     if not src.exists():
         raise FileNotFoundError(f"{str(src)!r} not found")
     if src.is_dir():
-        files = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        files = sorted(
+            p
+            for p in src.iterdir()
+            # the label maps that `calibrate synth` writes beside its images are not micrographs
+            if p.suffix.lower() in IMAGE_SUFFIXES and not p.stem.endswith("_labels")
+        )
         if not files:
             raise ValueError(f"folder {str(src)!r} has no images ({', '.join(IMAGE_SUFFIXES)})")
         return _detect_folder(files, args)

@@ -13,8 +13,6 @@ import pytest
 from cellsim.cli import main
 from tests.calibration.conftest import CLIP_A0_DEG, CLIP_STEP_DEG, SCALE
 
-# calibration/glass.py:144 (np.nanmedian of an all-NaN strip) warns; see test_accuracy.py
-
 
 def _run(*argv):
     return subprocess.run(
@@ -101,6 +99,18 @@ def test_detect_folder(held_pngs, capsys):
     lines = out.strip().splitlines()
     assert [ln.split(":")[0] for ln in lines] == ["bf.png", "dic.png", "hoff.png"]
     assert all("polar body at" in ln for ln in lines)
+
+
+def test_detect_folder_skips_the_label_maps_of_synth(held_pngs, tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "with_labels"
+    shutil.copytree(held_pngs, folder)
+    shutil.copy(folder / "bf.png", folder / "bf_labels.png")
+    rc, out, err = _main_err(capsys, "calibrate", "detect", folder, "--um-per-px", SCALE)
+    assert rc == 0, err
+    names = [ln.split(":")[0] for ln in out.strip().splitlines()]
+    assert names == ["bf.png", "dic.png", "hoff.png"]
 
 
 def test_detect_gif_writes_per_frame_angles(clip, tmp_path, capsys):
