@@ -1,4 +1,4 @@
-"""The physics sandbox scripts run from the README and print the physics they claim."""
+"""The physics sandbox scripts (docs/model.md) run and print the physics they claim."""
 
 import re
 import subprocess
