@@ -16,10 +16,11 @@ Groups: ``none``, ``all``, ``tip``, ``polar``, ``ellipse`` (the axes and their d
 
 Run: ``.venv/bin/python benchmarks/estimate_fields.py STATE_RUN/best.pt PIXEL_RUN/model.pt
 --episodes 100 --seed 1 --groups none,turned,all`` (the scenes of ``cellsim evaluate --seed 1``).
-Prints one JSON line per group (BENCHMARKS.md, "Pixels, sixteenth pass"); where fields are
-estimated, ``turn_errors`` counts, over the steps that pressed the cell, the moves each reading
-of "turned" got wrong: [pressed without turning but read as a turn, turned but missed], for the
-classifier (P > 0.5) and the moments (> 0.4°).
+Prints one JSON line per group (BENCHMARKS.md, "Pixel observations, the `fast` preset", "Which
+of the estimator's readings cost most"); where fields are estimated, ``turn_errors`` counts, over
+the steps that pressed the cell, the moves each reading of "turned" got wrong: [pressed without
+turning but read as a turn, turned but missed], for the classifier (P > 0.5) and the moments
+(> 0.4°).
 """
 
 from __future__ import annotations

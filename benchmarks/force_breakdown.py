@@ -19,8 +19,9 @@ as heavy, ``excess_force_weight_scale`` times Eq. 5's force weight charged on F_
 presses deeper than its demonstrator but earns more of this return is doing what it was asked.
 
 Run: ``.venv/bin/python benchmarks/force_breakdown.py probing-expert DIR/best.pt --episodes 50``
-(any names ``cellsim evaluate --policy`` accepts; BENCHMARKS.md, "Force, fourteenth pass" and
-"Force, twenty-third pass").
+(any names ``cellsim evaluate --policy`` accepts; BENCHMARKS.md, "Force: less total force and
+indentation than the demonstrations the agent learned from", its paragraphs "Where it goes" and
+"What the training reward asks for").
 """
 
 from __future__ import annotations

@@ -9,8 +9,9 @@ step, compares with the truth four readings of the tip's distance to its nearest
 
 * ``tip``: from the estimated tip position ``tip_x``, ``tip_y``;
 * ``edge_margin``: the estimator's own ``edge_margin`` field (capped at 50 µm);
-* ``estimates``: the eighteenth pass's guard on the estimates
-  (:func:`agents.dqn.checkpoint.observed_edge_distances_um`: ``edge_margin`` for every edge the
+* ``estimates``: the guard on the estimates that the frame's reading replaced
+  (docs/experiments.md, "The observed guard on the estimator's readings";
+  :func:`agents.dqn.checkpoint.observed_edge_distances_um`: ``edge_margin`` for every edge the
   position puts near the nearest);
 * ``frame``: the tip read from the newest frame by the pipette's shape
   (:class:`agents.dqn.tip_reader.TipReader`), what the guard uses now (``estimates`` where the
@@ -22,7 +23,8 @@ is an error the margin has to absorb. ``abs_err_um`` is the position's error (Eu
 ``success`` and ``out_of_sight`` count how the episodes ended.
 
 Run: ``.venv/bin/python benchmarks/guard_margin.py PIXEL_RUN/best.pt --episodes 300 --seed 1``
-(BENCHMARKS.md, "Pixels, eighteenth pass" and "nineteenth pass"). Prints one JSON line.
+(BENCHMARKS.md, "Pixel observations, the `fast` preset", "How far the guard can trust the
+frame"). Prints one JSON line.
 """
 
 from __future__ import annotations

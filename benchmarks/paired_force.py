@@ -17,7 +17,8 @@ policy:
 Run: ``.venv/bin/python benchmarks/paired_force.py DIR/best.pt [...] --episodes 1000 --seed 1
 --workers 2`` (any names ``cellsim evaluate --policy`` accepts; ``--demonstrator`` defaults to
 the probing expert that records the ``fast`` presets' demonstrations). Prints a markdown table
-(BENCHMARKS.md, "Force, fifteenth pass").
+(BENCHMARKS.md, "Force: less total force and indentation than the demonstrations the agent
+learned from").
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ its 1 µm moves), against the anchor of the same run, one ``step`` of the pixel 
 actions (which renders one frame).
 
 Run: ``.venv/bin/python benchmarks/tip_reader.py --tips 2000 --seed 1`` (BENCHMARKS.md,
-"Pixels, nineteenth pass"). Prints one JSON line.
+"Pixel observations, the `fast` preset", "The tip reader on tips placed anywhere near the
+edges"). Prints one JSON line.
 """
 
 from __future__ import annotations

@@ -69,8 +69,9 @@ FIELD_GUARDS: tuple[str, ...] = ("off", "env", "observed")
 OBSERVED_GUARD_MARGIN_UM = 1.5
 """Default ``guard_margin_um`` of the ``"observed"`` guard of a pixel policy [µm]: the margin
 that absorbs the error of the tip read from the frame (:class:`agents.dqn.tip_reader.TipReader`:
-99% of its readings near the edges within 0.6 µm, the worst 1.7 µm, in a corner; BENCHMARKS.md,
-"Pixels, nineteenth pass")."""
+99% of its readings near the edges within 0.6 µm, the worst 1.9 µm, near the right-hand corners;
+BENCHMARKS.md, "Pixel observations, the `fast` preset", "The tip reader on tips placed anywhere
+near the edges")."""
 
 EDGE_AMBIGUITY_UM = 15.0
 """How much farther than the nearest edge, by the observed tip position, an edge may be and
@@ -393,13 +394,13 @@ def observed_edge_distances_um(obs: np.ndarray) -> tuple[float, float, float, fl
 
     Two fields of the (newest) state vector say where the tip is: its position ``tip_x``,
     ``tip_y``, and ``edge_margin``, its distance to the nearest edge (capped at 50 µm). An
-    estimator reads the second far better near the edges (BENCHMARKS.md, "Pixels, eighteenth
-    pass": the position's distance to the nearest edge is up to 12 µm too long there, the
-    margin's up to 3 µm), so the position only says which edge is near: every edge that the
-    position puts within :data:`EDGE_AMBIGUITY_UM` of the nearest gets the ``edge_margin``
-    distance, the others their distance from the position. For an exact state vector the
-    nearest edge's distance is exact; near a corner the farther edge gets the nearer one's
-    distance, which only masks more.
+    estimator reads the second far better near the edges (docs/experiments.md, "The observed
+    guard on the estimator's readings": the position's distance to the nearest edge is up to
+    12 µm too long there, the margin's up to 3 µm), so the position only says which edge is
+    near: every edge that the position puts within :data:`EDGE_AMBIGUITY_UM` of the nearest gets
+    the ``edge_margin`` distance, the others their distance from the position. For an exact state
+    vector the nearest edge's distance is exact; near a corner the farther edge gets the nearer
+    one's distance, which only masks more.
     """
     vector = _newest_vector(obs)
     from_tip = edge_distances_um(observed_tip_um(vector))

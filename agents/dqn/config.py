@@ -601,7 +601,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "state_estimator": True,
             "estimator_time_min": 12.0,
             # the stroke memory's "the cell turned" from the moments, not the classifier:
-            # a true-state Q-network on the estimates solves 92% against 76% (sixteenth pass)
+            # a true-state Q-network on the estimates solves 92% against 76% (BENCHMARKS.md,
+            # "Pixel observations, the `fast` preset", "Which of the estimator's readings cost
+            # most")
             "turn_threshold_deg": 0.4,
             # near the edges the tip is read from the frame by the pipette's shape: the
             # network alone then nearly keeps the pipette in sight (98.6% with 0%, 99.3% and
@@ -619,10 +621,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 TUNED_UPDATES: dict[tuple[str, str], int] = {("fast", "state"): 58_000}
 """(preset, obs_mode) → network updates its time limit bought on the machine it was tuned on.
 
-The ``fast`` state preset's results in BENCHMARKS.md come from runs of 57,000–68,000 updates in
-10 minutes (tenth pass: one torch thread on a fast CPU; twelfth pass: two threads, one per core,
-on a slower one). One thread on a CPU half as fast made 27,000–32,000 and lost about 1.5 points
-of success on average (eleventh pass); 20 minutes there gave the tuned results back."""
+The ``fast`` state preset's results in BENCHMARKS.md ("State observations, the `fast` preset")
+come from runs of 59,000–68,000 updates in 10 minutes (two torch threads, one per core). One
+thread on a CPU half as fast made 27,000–32,000 and lost about 1.5 points of success on average;
+20 minutes there gave the tuned results back."""
 
 
 def budget_hint(

@@ -2,9 +2,9 @@
 
 A Q-network that learns the abstract frames end to end must learn, from the reward alone, to see
 a 1 µm indentation in an 80×80 frame at 4 µm per pixel; on a CPU it makes too few updates in an
-hour to get there (BENCHMARKS.md, "Pixels"). The demonstrations hold, beside every frame, the
-state vector of the same instant, so the pixel agent can instead be taught to *see* by
-supervised learning first, and to *act* by reinforcement learning on what it sees:
+hour to get there (docs/experiments.md, "The end-to-end CNN"). The demonstrations hold, beside
+every frame, the state vector of the same instant, so the pixel agent can instead be taught to
+*see* by supervised learning first, and to *act* by reinforcement learning on what it sees:
 
 * **step 0** (:func:`fit_estimator`): a small CNN, :class:`StateEstimator`, is fitted to map each
   stack of frames to the 13 fields of the state vector (:data:`cellsim.env.STATE_FIELDS`) and to
@@ -256,7 +256,8 @@ class StateEstimator(nn.Module):
         turn_threshold_deg : float, default 0.0
             If > 0, the last column is instead 1.0 where the cell turned by more than this
             between the last two frames (:meth:`turn_deg`), else 0.0: the moments read a turn
-            more reliably than the learned classifier (BENCHMARKS.md, sixteenth pass).
+            more reliably than the learned classifier (BENCHMARKS.md, "Pixel observations,
+            the `fast` preset", "Which of the estimator's readings cost most").
         moments : torch.Tensor or numpy.ndarray, optional
             ``(n, 60)`` (or ``(60,)`` with one stack): :meth:`moments` of these stacks, if
             already known (the same numbers: each frame's moments are its own).
@@ -472,7 +473,8 @@ def with_tip_reading(estimate: np.ndarray, reading: Any) -> np.ndarray:
     Where :class:`agents.dqn.tip_reader.TipReader` found the tip (within 12 µm of an edge,
     ``reading.tip_um`` given), its position (within about 0.5 µm) replaces the estimator's
     ``tip_x``, ``tip_y`` and ``edge_margin``, which near the edges are several µm off
-    (BENCHMARKS.md, "Pixels, eighteenth pass"); elsewhere ``estimate`` is returned unchanged.
+    (docs/experiments.md, "The observed guard on the estimator's readings"); elsewhere
+    ``estimate`` is returned unchanged.
 
     Parameters
     ----------

@@ -2,10 +2,10 @@
 
 The pixel agent's state estimator (:mod:`agents.dqn.estimator`) reads the tip's position with
 errors of several µm where the demonstrations seldom go, at the field of view's edges
-(BENCHMARKS.md, "Pixels, eighteenth pass"); a guard that keeps the tip inside the field must
-know its distance to the edge to about 1 µm. Near the edges the frame is simple enough to read
-that distance by template matching, as a microscope's vision system finds a pipette of known
-shape:
+(docs/experiments.md, "The observed guard on the estimator's readings"); a guard that keeps the
+tip inside the field must know its distance to the edge to about 1 µm. Near the edges the frame
+is simple enough to read that distance by template matching, as a microscope's vision system
+finds a pipette of known shape:
 
 * in a 40 µm band along the four sides (:data:`RING_UM`) there is only the background, the
   holding pipette (on the left side, whose rows are not read) and the injection pipette, so
@@ -138,10 +138,11 @@ class TipReader:
     along each axis, then on grids of 1/2 and 1/4 µm, the position being the middle of the
     equally good ones. The renderer draws on a 1 µm sub-pixel grid, so every tip within the same
     sub-pixel gives nearly the same frame: 99% of the distances read within 6 µm of an edge are
-    within 0.6 µm of the truth, the worst 1.7 µm too far, in a corner with the rod almost out of
-    sight (BENCHMARKS.md, "Pixels, nineteenth pass"). The search (about 5 ms) runs only where the
-    lowest, leftmost pixel the pipette covers puts the tip within 12 µm of an edge; elsewhere the
-    reading is that pixel's lower bounds.
+    within 0.6 µm of the truth, the worst 1.9 µm too far, near the right-hand corners with the rod
+    almost out of sight (BENCHMARKS.md, "Pixel observations, the `fast` preset", "The tip reader
+    on tips placed anywhere near the edges"). The search (about 5 ms) runs only where the lowest,
+    leftmost pixel the pipette covers puts the tip within 12 µm of an edge; elsewhere the reading
+    is that pixel's lower bounds.
 
     Parameters
     ----------
