@@ -407,3 +407,15 @@ def test_reset_from_a_scene_file(tmp_path):
 
     with pytest.raises(CellsimError, match="cannot read scene"):
         env.reset(options={"scene": str(tmp_path / "missing.json")})
+
+
+@pytest.mark.parametrize(
+    ("polar_deg", "success"),
+    [(4.9, True), (-4.9, True), (5.1, False), (-5.1, False), (355.1, True), (354.9, False)],
+)
+def test_the_success_tolerance_is_five_degrees_either_side_of_three_o_clock(polar_deg, success):
+    # the tip far from the cell: "stay" leaves the polar body where it was put
+    env = fixed_env(polar_deg, (150.0, 0.0))
+    *_, term, trunc, info = env.step(0)
+    assert info["is_success"] is success and term is success and not trunc
+    assert info["reward_terms"]["success"] == (20.0 if success else 0.0)
