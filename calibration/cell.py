@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calibration.detect import Cytoplasm, DetectionError, Zona
+from calibration.detect import Cytoplasm, DetectionError, Expected, Zona
 
 __all__ = ["CELL_WORK_UM_PER_PX", "find_cytoplasm", "find_zona"]
 
@@ -126,7 +126,10 @@ def cue_maps(g: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.fl
 
 
 def find_cytoplasm(
-    gray: NDArray[np.float32], um_per_px: float, radius_range_um: tuple[float, float]
+    gray: NDArray[np.float32],
+    um_per_px: float,
+    radius_range_um: tuple[float, float],
+    near: Expected | None = None,
 ) -> Cytoplasm:
     """Find the cytoplasm, the granular disc inside the strongest ring of edge energy.
 
@@ -138,6 +141,9 @@ def find_cytoplasm(
         Scale [µm / px].
     radius_range_um : tuple of float
         Accepted radius [µm].
+    near : Expected, optional
+        Search only centres within this disc (a tracker's prediction, or where a set-up holds
+        the cell): only the part of the image that such a cell can cover is read.
 
     Returns
     -------
@@ -147,14 +153,50 @@ def find_cytoplasm(
     Raises
     ------
     DetectionError
-        If no ring of an accepted radius stands out of the image.
+        If no ring of an accepted radius stands out of the image (or of the disc ``near``).
     """
+    if near is not None:
+        return _find_cytoplasm_near(gray, um_per_px, radius_range_um, near)
     fine, f = _resample(gray, um_per_px, CELL_WORK_UM_PER_PX)
+    return _best_cytoplasm(fine, f, radius_range_um, None)
+
+
+def _find_cytoplasm_near(
+    gray: NDArray[np.float32], s: float, radius_range_um: tuple[float, float], near: Expected
+) -> Cytoplasm:
+    """:func:`find_cytoplasm` on the crop of the image that a cell centred in ``near`` covers."""
+    reach = (near.radius_um + radius_range_um[1] + TEXTURE_OFFSET_UM + 4 * BORDER_STRIP_PX) / s
+    x, y = near.center_px
+    h, w = gray.shape
+    x0, y0 = max(0, math.floor(x - reach)), max(0, math.floor(y - reach))
+    x1, y1 = min(w, math.ceil(x + reach) + 1), min(h, math.ceil(y + reach) + 1)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        raise DetectionError("cytoplasm not found: the expected position is outside the image")
+    fine, f = _resample(gray[y0:y1, x0:x1], s, CELL_WORK_UM_PER_PX)
+    local = Expected((x - x0, y - y0), near.radius_um).scaled(f)
+    c = _best_cytoplasm(fine, f, radius_range_um, local)
+    return dataclasses.replace(c, center_px=(c.center_px[0] + x0, c.center_px[1] + y0))
+
+
+def _best_cytoplasm(
+    fine: NDArray[np.float32],
+    f: float,
+    radius_range_um: tuple[float, float],
+    near: Expected | None,
+) -> Cytoplasm:
+    """The most significant refined circle of an image at the working scale (see above)."""
     edge, tex = cue_maps(fine)
     refined = [
         _refine_circle(edge, tex, c, radius_range_um)
-        for c in _coarse_circles(edge, tex, radius_range_um)
+        for c in _coarse_circles(edge, tex, radius_range_um, near=near)
     ]
+    if near is not None:  # the refinement may walk out of the disc
+        r_px = near.radius_um / CELL_WORK_UM_PER_PX
+        refined = [c for c in refined if math.dist(c[:2], near.center_px) <= r_px + 1.0]
+        if not refined:
+            raise DetectionError(
+                f"cytoplasm not found within {near.radius_um:g} µm of where it was expected"
+            )
     cx, cy, r, score = max(refined, key=lambda c: _significance(edge, tex, c))
     if score < MIN_CYTOPLASM_SCORE:
         lo, hi = radius_range_um
@@ -187,12 +229,14 @@ def _coarse_circles(
     tex: NDArray[np.float32],
     radius_range_um: tuple[float, float],
     n_best: int = N_CANDIDATES,
+    near: Expected | None = None,
 ) -> list[tuple[float, float, float]]:
     """The best few circles on the whole image at half the working resolution.
 
     Every radius is scored at every centre by correlation with ring kernels (the mean over the
     circle); the candidates are the local maxima of the best score over radii, at least one
-    smallest radius apart.
+    smallest radius apart, with centres in the inner 80 % of the image (or in ``near``, in the
+    working scale's pixels).
     """
     h0, w0 = edge.shape
     size = (max(8, w0 // 2), max(8, h0 // 2))
@@ -214,9 +258,7 @@ def _coarse_circles(
         sc += cv2.filter2D(tex - 1.0, -1, kt, borderType=cv2.BORDER_CONSTANT)
         better = sc > best
         best[better], best_r[better] = sc[better], r
-    inner = np.zeros((h, w), dtype=bool)
-    inner[int(0.1 * h) : int(0.9 * h) + 1, int(0.1 * w) : int(0.9 * w) + 1] = True
-    best[~inner] = -np.inf
+    best[~_centre_mask((h, w), near, w0 / w)] = -np.inf
     out: list[tuple[float, float, float]] = []
     for i in np.argsort(best, axis=None)[::-1]:
         if not np.isfinite(best.flat[i]) or len(out) == n_best:
@@ -228,6 +270,18 @@ def _coarse_circles(
         raise DetectionError("cytoplasm not found: the image is too small for the radius range")
     fx, fy = w0 / w, h0 / h
     return [((x + 0.5) * fx - 0.5, (y + 0.5) * fy - 0.5, r * fx) for x, y, r in out]
+
+
+def _centre_mask(shape: tuple[int, int], near: Expected | None, f: float) -> NDArray[np.bool_]:
+    """Where a coarse centre may lie: the inner 80 % of the image, or the disc ``near``."""
+    h, w = shape
+    if near is None:
+        inner = np.zeros((h, w), dtype=bool)
+        inner[int(0.1 * h) : int(0.9 * h) + 1, int(0.1 * w) : int(0.9 * w) + 1] = True
+        return inner
+    (x, y), r = near.scaled(f).center_px, near.radius_um / (f * CELL_WORK_UM_PER_PX)
+    yy, xx = np.mgrid[0:h, 0:w]
+    return (xx - x) ** 2 + (yy - y) ** 2 <= (r + 0.5) ** 2
 
 
 def _ring_scores(

@@ -28,6 +28,7 @@ __all__ = [
     "CYTOPLASM_RADIUS_UM",
     "Cytoplasm",
     "DetectionError",
+    "Expected",
     "HoldingPipette",
     "InjectionPipette",
     "Zona",
@@ -48,6 +49,32 @@ MIN_IMAGE_SIDE_PX = 64
 
 class DetectionError(CellsimError):
     """A structure could not be found in the image; the message names it."""
+
+
+@dataclass(frozen=True)
+class Expected:
+    """Where a tracker expects a structure: a disc of the image that its search keeps to.
+
+    Attributes
+    ----------
+    center_px : tuple of float
+        Expected position (x, y) [px]: the cytoplasm's centre or the injection pipette's tip.
+    radius_um : float
+        Largest distance from it at which the structure is accepted [µm].
+    """
+
+    center_px: tuple[float, float]
+    radius_um: float
+
+    def __post_init__(self) -> None:
+        if not (self.radius_um > 0 and all(math.isfinite(v) for v in self.center_px)):
+            raise ValueError(f"Expected({self.center_px!r}, {self.radius_um!r}): need a finite"
+                             " centre and a positive radius")  # fmt: skip
+
+    def scaled(self, f: float) -> Expected:
+        """The same disc in an image resized by 1 / ``f`` (pixel centres kept)."""
+        x, y = self.center_px
+        return Expected(((x + 0.5) / f - 0.5, (y + 0.5) / f - 0.5), self.radius_um)
 
 
 @dataclass(frozen=True)

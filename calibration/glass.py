@@ -12,19 +12,28 @@ the evidence clears a confidence threshold: many micrographs show no pipette at 
   next to the zona's left edge.
 * The injection needle enters from the right border: a thin, straight line (4-20 µm) within
   ±20° of the horizontal. Its ridge response, against that of the rays beside it, is summed
-  along straight rays from the right border; the sum of the best ray peaks at the tip.
+  along straight rays from the right border; the sum of the best ray peaks at the tip, or at the
+  heel of a bevel, when a parallel wall reaches farther left (then that wall's end is the tip).
 """
 
 from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calibration.detect import Cytoplasm, DetectionError, HoldingPipette, InjectionPipette, Zona
+from calibration.detect import (
+    Cytoplasm,
+    DetectionError,
+    Expected,
+    HoldingPipette,
+    InjectionPipette,
+    Zona,
+)
 
 __all__ = ["find_holding_pipette", "find_injection_pipette"]
 
@@ -212,10 +221,18 @@ _NEEDLE_LEVEL = 1.5
 """Contrast (robust standard deviations of the ridge response) a ray must keep to grow."""
 _NEEDLE_MIN_LENGTH_UM = 45.0
 """Below this evidence (µm of ray at the contrast level) no needle is reported."""
+_NEEDLE_MAX_UM = 22.0
+"""Widest needle: the farthest apart its two walls can be [µm]."""
+_NEEDLE_MIN_NEAR_UM = 10.0
+"""The least evidence of a needle where a tracker expects it, even at the right border [µm]."""
 
 
 def find_injection_pipette(
-    gray: NDArray[np.float32], um_per_px: float, cyto: Cytoplasm, zona: Zona | None
+    gray: NDArray[np.float32],
+    um_per_px: float,
+    cyto: Cytoplasm,
+    zona: Zona | None,
+    near: Expected | None = None,
 ) -> InjectionPipette:
     """Find the injection needle that enters from the right border and its tip.
 
@@ -235,6 +252,11 @@ def find_injection_pipette(
         The cytoplasm (unused; accepted for a uniform interface).
     zona : Zona or None
         The zona (unused; accepted for a uniform interface).
+    near : Expected, optional
+        Where a tracker expects the tip: only the band of rays that can end there is read, the
+        tip must lie in the disc, a needle whose predicted tip is close to the right border
+        needs only half of the glass visible up to it (not the 45 µm of a needle found anywhere),
+        and the tip is put where the needle's contrast falls to half (:func:`_tip_end`).
 
     Returns
     -------
@@ -255,15 +277,29 @@ def find_injection_pipette(
     )
     k = w0 / g.shape[1]
     s = um_per_px * k
-    best = (-np.inf, 0.0, 0.0, 0.0)
+    x0, y0, min_um = 0, 0, _NEEDLE_MIN_LENGTH_UM
+    if near is not None:
+        near = near.scaled(k)
+        g, x0, y0 = _needle_band(g, s, near)
+        visible_um = (w0 / k - 1 - near.center_px[0]) * s
+        min_um = min(min_um, max(0.5 * visible_um, _NEEDLE_MIN_NEAR_UM))
+    best: tuple[Any, ...] = (-np.inf, 0.0, 0.0, 0.0, None)
     for sig_um in _NEEDLE_SIGMAS_UM:
         best = max(best, _best_ray(_ridge(g, max(0.7, sig_um / s)), s), key=lambda b: b[0])
-    evidence_um, tip_x, tip_y, ang = best
-    evidence_um *= s
-    if evidence_um < _NEEDLE_MIN_LENGTH_UM:
+    evidence_um, tip_x, tip_y, ang, contrast = best
+    if near is not None and contrast is not None:  # a tracked needle: the sub-pixel end
+        end_x = _tip_end(contrast, tip_x, s)
+        tip_y -= (end_x - tip_x) * math.tan(math.radians(ang))
+        tip_x = end_x
+    evidence_um, tip_x, tip_y = evidence_um * s, tip_x + x0, tip_y + y0
+    if evidence_um < min_um:
         raise DetectionError(
             "injection pipette not found: no straight thin line enters from the right border"
-            f" ({max(evidence_um, 0.0):.0f} < {_NEEDLE_MIN_LENGTH_UM:g} µm of clear ridge)"
+            f" ({max(evidence_um, 0.0):.0f} < {min_um:.0f} µm of clear ridge)"
+        )
+    if near is not None and math.dist((tip_x, tip_y), near.center_px) * s > near.radius_um:
+        raise DetectionError(
+            f"injection pipette not found within {near.radius_um:g} µm of where it was expected"
         )
     d_px = 6.0 / s  # typical ICSI needle [µm]; the width is not measured
     ux, uy = math.cos(math.radians(ang)), -math.sin(math.radians(ang))
@@ -276,6 +312,26 @@ def find_injection_pipette(
     )
 
 
+def _needle_band(
+    g: NDArray[np.float32], s: float, near: Expected
+) -> tuple[NDArray[np.float32], int, int]:
+    """The part of the image that a needle from the right border to ``near`` crosses.
+
+    Returns the crop and its offset (x, y): the columns from just left of the disc to the
+    right border, the rows that rays at up to the steepest needle angle from there reach.
+    """
+    h, w = g.shape
+    x, y = near.center_px
+    r = near.radius_um / s
+    x0 = int(min(max(0.0, x - r - 2 * _NEEDLE_SIDE_UM / s), w - 16))
+    slope = math.tan(math.radians(float(np.max(np.abs(_NEEDLE_ANGLES_DEG)))))
+    dy = r + (w - x0) * slope + 2 * _NEEDLE_SIDE_UM / s
+    y0, y1 = max(0, math.floor(y - dy)), min(h, math.ceil(y + dy) + 1)
+    if y1 - y0 < 16:
+        raise DetectionError("injection pipette not found: the expected tip is outside the image")
+    return g[y0:y1, x0:], x0, y0
+
+
 def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
     """Bright-ridge response across near-horizontal lines, in robust standard deviations."""
     b = cv2.GaussianBlur(g, (0, 0), sigma_px)
@@ -284,8 +340,12 @@ def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
     return (r / mad).astype(np.float32)
 
 
-def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[float, float, float, float]:
-    """Best ray from the right border: (evidence [px], tip x, tip y [px], angle [deg])."""
+def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[Any, ...]:
+    """Best ray from the right border.
+
+    Returns (evidence [px], tip x, tip y [px], angle [deg], contrast): the contrast of the ray
+    against its sides at every x of the image (for :func:`_tip_end`).
+    """
     h, w = ridge.shape
     strip = math.ceil(_FRAME_UM / s) + 1
     off = max(2, round(_NEEDLE_SIDE_UM / s))
@@ -295,7 +355,7 @@ def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[float, float, float
     ridge[: strip + 1] = ridge[-strip - 1 :] = np.nan
     xa = w - 1 - strip
     xs = np.arange(xa + 1, dtype=np.float32)
-    best = (-np.inf, 0.0, 0.0, 0.0)
+    best: tuple[Any, ...] = (-np.inf, 0.0, 0.0, 0.0, None)
     map_x = np.broadcast_to(xs, (h, len(xs))).astype(np.float32)
     for ang in _NEEDLE_ANGLES_DEG:
         # row r of the sheared map is the ray that meets x = xa at height r
@@ -314,6 +374,48 @@ def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[float, float, float
             v[: off + strip] = v[h - off - strip :] = -np.inf
             r = int(np.argmax(v))
             if v[r] > best[0]:
+                r = _leftmost_wall(v, j, r, off, s)
                 tip_x = xa - int(j[r])
-                best = (float(v[r]), float(tip_x), float(map_y[r, tip_x]), float(ang))
+                row = np.nan_to_num(contrast[r], nan=0.0)
+                best = (float(v.max()), float(tip_x), float(map_y[r, tip_x]), float(ang), row)
     return best
+
+
+def _leftmost_wall(v: NDArray[Any], j: NDArray[Any], r: int, off: int, s: float) -> int:
+    """The ray of the needle's wall that reaches farthest left, given its best ray ``r``.
+
+    A thick needle shows two walls; a bevelled one's upper wall ends at the heel, up to a
+    diameter short of the point. A parallel ray within :data:`_NEEDLE_MAX_UM` that is a
+    distinct line (at least two side offsets away), has at least half the best ray's evidence
+    and reaches 3 µm or more farther left is the wall that ends at the tip.
+    """
+    reach = round(_NEEDLE_MAX_UM / s)
+    rows = np.arange(max(0, r - reach), min(len(v), r + reach + 1))
+    rows = rows[(np.abs(rows - r) >= 2 * off) & (v[rows] >= 0.5 * v[r])]
+    if rows.size == 0:
+        return r
+    k = int(rows[np.argmax(j[rows])])
+    return k if j[k] - j[r] >= 3.0 / s else r
+
+
+def _tip_end(contrast: NDArray[np.float32], tip_x: float, s: float) -> float:
+    """Where the needle's contrast along its ray falls to half the shank's [px, sub-pixel].
+
+    The running sum of :func:`_best_ray` peaks where the contrast falls below its level, which
+    the ridge filter's blur puts a few micrometres beyond the glass; the half-maximum of the
+    contrast along the ray, against its median over the next 15 µm of shank, is the glass's end.
+    """
+    i0 = int(tip_x)
+    shank = contrast[i0 : i0 + max(3, round(15.0 / s))]
+    level = float(np.median(shank)) if shank.size else 0.0
+    if not level > _NEEDLE_LEVEL:
+        return tip_x
+    i = i0 + round(5.0 / s)
+    lo = max(0, i0 - round(10.0 / s))
+    while i > lo and contrast[i - 1] >= 0.5 * level:
+        i -= 1
+    if i == lo or i >= len(contrast):
+        return tip_x
+    # linear interpolation between the last pixel above half the level and the one before it
+    a, b = float(contrast[i - 1]), float(contrast[i])
+    return (i - 1) + (0.5 * level - a) / (b - a) if b != a else float(i)

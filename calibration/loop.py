@@ -17,6 +17,15 @@ exposes ``policy_view``, an env-like object whose ``world`` holds the detected g
 episode's true mechanics, which a skilled operator knows by feel), and
 :func:`agents.evaluate.run_episode` hands that to ``policy.act``.
 
+Tracking
+--------
+The micrographs of an episode are read by one :class:`calibration.track.Tracker`
+(:data:`LOOP_TRACKING`), as a rig would read its camera: the first frame's cytoplasm is searched
+within :data:`SETUP_CELL_GATE_UM` of where the set-up holds the cell (so a neighbouring oocyte
+is never taken for it), later ones near the track; the injection pipette is dead-reckoned from
+the commanded actions (:data:`cellsim.task.ACTION_DELTAS_UM`) and corrected by its detection.
+The needle's width is not measured: the set-up's is kept.
+
 Fallback when a structure is not found
 --------------------------------------
 Each of the zona (the cell outline), the polar body, the injection pipette and the holding
@@ -41,6 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calibration.abstract import DEFAULT_TIP_UM
+from calibration.detect import Expected
 from calibration.pipeline import angle_error_deg
 from calibration.synth import (
     Geometry,
@@ -51,14 +61,16 @@ from calibration.synth import (
     random_style,
     synthesize,
 )
+from calibration.track import TrackConfig, Tracker
 from cellsim.env import state_fields
 from cellsim.params import SimParams, load_preset
 from cellsim.render import FRAME_SIZE_PX, FrameRenderer
-from cellsim.task import FIELD_OF_VIEW_UM
+from cellsim.task import ACTION_DELTAS_UM, FIELD_OF_VIEW_UM
 from cellsim.world import MoveResult, World, WorldState
 
 __all__ = [
     "MICROGRAPH_STREAM",
+    "SETUP_CELL_GATE_UM",
     "TRACKED",
     "CellProportions",
     "MicrographObservation",
@@ -78,6 +90,14 @@ and the policy's streams)."""
 
 MIN_IMAGE_SIDE_PX = 300
 """Smallest side of a rendered micrograph [px] (the generator's and the detector's minimum)."""
+
+SETUP_CELL_GATE_UM = 40.0
+"""How far from where the set-up holds it the cell's cytoplasm is searched on an episode's first
+frame [µm]: the held cell, not a neighbour."""
+
+LOOP_TRACKING = TrackConfig(smoothing=0.2)
+"""The loop's tracking: a held cell keeps its size and place, so its fits are averaged over more
+frames than in a video."""
 
 TRACKED = ("zona", "polar_body", "injection_pipette", "holding_pipette")
 """Structures the observation is built from; each falls back to its last detection."""
@@ -264,8 +284,6 @@ class Perception:
         Polar body diameter [µm].
     tip_um : tuple of float
         Injection pipette tip [µm].
-    injection_outer_diameter_um : float
-        Injection pipette diameter [µm].
     holding_face_um : float
         x of the holding pipette's tip face [µm].
     holding_outer_diameter_um : float
@@ -280,7 +298,6 @@ class Perception:
     polar_angle_deg: float
     polar_body_diameter_um: float
     tip_um: tuple[float, float]
-    injection_outer_diameter_um: float
     holding_face_um: float
     holding_outer_diameter_um: float
     lost: tuple[str, ...] = ()
@@ -296,7 +313,6 @@ class Perception:
             polar_angle_deg=90.0,
             polar_body_diameter_um=c.polar_body_diameter_um,
             tip_um=DEFAULT_TIP_UM,
-            injection_outer_diameter_um=pip.injection_outer_diameter_um,
             holding_face_um=-c.semi_major_um,
             holding_outer_diameter_um=pip.holding_outer_diameter_um,
             lost=TRACKED,
@@ -306,14 +322,14 @@ class Perception:
         """A simulator world of this geometry; ``base`` gives what vision does not measure.
 
         The detected geometry replaces ``base``'s where it is a valid parameter set; the
-        mechanics (and the pipettes' bevel and lumen) are ``base``'s.
+        mechanics, the injection pipette's shape (its width is not measured: the detector
+        assumes a typical one) and the holding pipette's lumen are ``base``'s.
         """
         a, b = self.semi_axes_um
         geo = {
             "cell_minor_axis_um": 2.0 * b,
             "ellipticity": min(max(a / b, 1.0), 1.999),
             "polar_body_diameter_um": min(self.polar_body_diameter_um, 1.9 * b),
-            "injection_outer_diameter_um": self.injection_outer_diameter_um,
             "holding_outer_diameter_um": self.holding_outer_diameter_um,
         }
         try:
@@ -368,7 +384,6 @@ def perceive(det: Any, previous: Perception) -> Perception:
     if det.injection_pipette is not None:
         tx, ty = det.injection_pipette.tip_px
         new["tip_um"] = ((tx - ox) * s, -(ty - oy) * s)
-        new["injection_outer_diameter_um"] = float(det.injection_pipette.outer_diameter_px) * s
     if det.holding_pipette is not None:
         new["holding_face_um"] = (float(det.holding_pipette.bbox_px[2]) - ox) * s
         new["holding_outer_diameter_um"] = float(det.holding_pipette.outer_diameter_px) * s
@@ -492,7 +507,11 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     margin_um : float, default 10
         Image field beyond the env's field of view [µm].
     detector : callable, optional
-        ``detector(image, um_per_px) -> Detection`` (default :func:`calibration.pipeline.detect`).
+        ``detector(image, um_per_px) -> Detection``, called on every frame. By default each
+        episode has its own :class:`calibration.track.Tracker`: the first frame's cytoplasm is
+        searched within :data:`SETUP_CELL_GATE_UM` of where the set-up holds the cell, later
+        frames near the track, and the injection pipette's tip near the previous one moved by
+        the commanded action (a rig's manipulator knows its moves).
     """
 
     def __init__(
@@ -516,9 +535,8 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         species_proportions(species)  # fails early, in one line, on an unknown species
         self.species, self.margin_um = species, float(margin_um)
         self._unseeded = np.random.default_rng(seed)
-        if detector is None:
-            from calibration.pipeline import detect as detector
         self.detector = detector
+        self._tracker: Tracker | None = None
         self._frames = FrameRenderer(FRAME_SIZE_PX)
         self.renderer: MicrographRenderer | None = None
         self._view: VisionView | None = None
@@ -547,6 +565,10 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             rng = np.random.default_rng(self._unseeded.integers(2**63))
         self.renderer = MicrographRenderer(rng, self.species, margin_um=self.margin_um)
+        if self.detector is None:
+            expect = Expected(self.renderer.center_px, SETUP_CELL_GATE_UM)
+            self._tracker = Tracker(self.renderer.um_per_px, species=self.species,
+                                    config=LOOP_TRACKING, expect_cell=expect)  # fmt: skip
         nominal = self.env.unwrapped.task.ranges.nominal()
         self._perception = Perception.default(nominal, self.renderer.center_px)
         self._stats = _EpisodeStats()
@@ -556,21 +578,28 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Step the env and observe its new state through the micrograph."""
         _, reward, terminated, truncated, info = self.env.step(action)
-        obs, info = self._observe(info)
+        dx, dy = ACTION_DELTAS_UM[int(action)]
+        s = self.renderer.um_per_px
+        obs, info = self._observe(info, (dx / s, -dy / s))
         return obs, reward, terminated, truncated, info
 
-    def _detect_frame(self, world: World) -> Any:
+    def _detect_frame(self, world: World, needle_shift_px: tuple[float, float]) -> Any:
         image = self.renderer.render(world).image
         self.last_image = image
         try:
+            if self._tracker is not None:
+                return self._tracker.update(image, needle_shift_px)
             return self.detector(image, self.renderer.um_per_px)
         except ValueError as exc:  # e.g. an image the detector rejects as uniform
             return _nothing_found(self.renderer.um_per_px, image.shape[:2], str(exc))
 
-    def _observe(self, info: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    def _observe(
+        self, info: dict[str, Any], needle_shift_px: tuple[float, float] = (0.0, 0.0)
+    ) -> tuple[Any, dict[str, Any]]:
         base = self.env.unwrapped
         truth = base.world
-        self._perception = perceive(self._detect_frame(truth), self._perception)
+        det = self._detect_frame(truth, needle_shift_px)
+        self._perception = perceive(det, self._perception)
         seen = self._perception.world(truth.params)
         contact = seen.move(0.0, 0.0)  # measures the contact of the perceived geometry
         if self._view is None:

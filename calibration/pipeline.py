@@ -44,6 +44,7 @@ from calibration.detect import (
     CYTOPLASM_RADIUS_UM,
     Cytoplasm,
     DetectionError,
+    Expected,
     HoldingPipette,
     InjectionPipette,
     Zona,
@@ -272,6 +273,8 @@ def detect(
     species: str = "porcine",
     weights: str | Path | None = None,
     radius_range_um: tuple[float, float] = CYTOPLASM_RADIUS_UM,
+    cytoplasm_near: Expected | None = None,
+    tip_near: Expected | None = None,
 ) -> Detection:
     """Run detection steps 1-5 on one micrograph.
 
@@ -290,6 +293,10 @@ def detect(
         ones).
     radius_range_um : tuple of float, default :data:`calibration.detect.CYTOPLASM_RADIUS_UM`
         Accepted cytoplasm radius [µm] (classical method; a tracker narrows it).
+    cytoplasm_near, tip_near : Expected, optional
+        Where a tracker expects the cytoplasm's centre and the injection pipette's tip, in the
+        image's pixels (classical method): the search keeps to those discs, which is faster
+        and cannot pick a neighbouring cell or a stray line.
 
     Returns
     -------
@@ -321,7 +328,8 @@ def detect(
 
         res, status = detect_learned(g, s, weights=weights)
     else:
-        res, status = _classical_steps(g, s, radius_range_um)
+        near = tuple(None if e is None else e.scaled(f) for e in (cytoplasm_near, tip_near))
+        res, status = _classical_steps(g, s, radius_range_um, *near)
         if method == "auto" and res["polar_body"] is None and res["cytoplasm"] is not None:
             _learned_polar_body(g, s, res, status, weights)
     if res.get("cytoplasm") is not None and source == "given":
@@ -387,7 +395,11 @@ def _working_image(g: NDArray[np.float32], s: float) -> tuple[NDArray[np.float32
 
 
 def _classical_steps(
-    g: NDArray[np.float32], s: float, radius_range_um: tuple[float, float]
+    g: NDArray[np.float32],
+    s: float,
+    radius_range_um: tuple[float, float],
+    cytoplasm_near: Expected | None = None,
+    tip_near: Expected | None = None,
 ) -> tuple[dict[str, Any], dict[str, str]]:
     """Steps 1-5 by image processing; results in ``g``'s pixels and per-step status."""
     res: dict[str, Any] = dict.fromkeys(STEPS)
@@ -401,13 +413,13 @@ def _classical_steps(
             status[name] = str(exc)
         return res[name]
 
-    cyto = run("cytoplasm", find_cytoplasm, g, s, radius_range_um)
+    cyto = run("cytoplasm", find_cytoplasm, g, s, radius_range_um, cytoplasm_near)
     if cyto is None:
         for k in STEPS[1:]:
             status[k] = f"{k.replace('_', ' ')} not searched: the cytoplasm was not found"
         return res, status
     hold = run("holding_pipette", find_holding_pipette, g, s, cyto, None)
-    inj = run("injection_pipette", find_injection_pipette, g, s, cyto, None)
+    inj = run("injection_pipette", find_injection_pipette, g, s, cyto, None, tip_near)
     blocked = glass_mask(g.shape, s, hold, inj)
     zona = run("zona", find_zona, g, s, cyto, blocked)
     run("polar_body", find_polar_body, g, s, cyto, zona, exclude=blocked)

@@ -5,12 +5,15 @@ hides for a moment, or a frame blurred by the motion, loses the structure, and a
 pixels in the cytoplasm's fit becomes a jitter of the angle. :class:`Tracker` keeps the previous
 frame's state and uses it three ways:
 
-* **a narrower search**: the cytoplasm is searched only at radii near the previous one (the cell
-  does not change size between frames);
+* **a narrower search**: the cytoplasm is searched only near the previous centre and at radii
+  near the previous one (the cell does not change size between frames), the injection pipette's
+  tip only near its prediction (the previous tip, moved by the manipulator's commanded move when
+  the caller knows it); a neighbouring cell or a stray line cannot take over the track;
 * **a gate**: a detection far from the prediction (the cytoplasm's centre moved by more than
   ``gate_center_um``, or the polar body by more than ``gate_angle_deg``) is taken for a wrong one
   and replaced by the prediction;
-* **smoothing**: positions and sizes are exponentially smoothed (``smoothing``) and the polar
+* **smoothing**: positions and sizes are exponentially smoothed towards the prediction
+  (``smoothing``) and the polar
   body's angle follows an alpha-beta filter, which keeps its angular velocity, so that a
   rotation is followed without lag.
 
@@ -35,7 +38,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calibration.detect import CYTOPLASM_RADIUS_UM
+from calibration.detect import CYTOPLASM_RADIUS_UM, Expected
 from calibration.pipeline import STEPS, Detection, detect
 from cellsim.errors import CellsimError
 
@@ -59,6 +62,11 @@ class TrackConfig:
         A cytoplasm whose centre moved more than this from the previous frame is rejected [µm].
     gate_angle_deg : float
         A polar body more than this from the predicted angle is rejected [deg].
+    gate_tip_um : float
+        The injection pipette's tip is searched within this of its prediction [µm].
+    needle_gain : float
+        Weight of the detected tip against the dead-reckoned one when the commanded moves are
+        known (:meth:`Tracker.update`), in (0, 1].
     max_lost_frames : int
         Frames a missing structure is predicted for before it is reported lost.
     radius_window : float
@@ -70,17 +78,20 @@ class TrackConfig:
     velocity_gain: float = 0.3
     gate_center_um: float = 15.0
     gate_angle_deg: float = 35.0
+    gate_tip_um: float = 15.0
+    needle_gain: float = 0.2
     max_lost_frames: int = 5
     radius_window: float = 0.12
 
     def __post_init__(self) -> None:
-        for name in ("smoothing", "angle_gain"):
+        for name in ("smoothing", "angle_gain", "needle_gain"):
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ValueError(f"TrackConfig.{name} = {v!r}: expected a number in (0, 1]")
         if not 0.0 <= self.velocity_gain <= 1.0:
             raise ValueError(f"TrackConfig.velocity_gain = {self.velocity_gain!r}: not in [0, 1]")
-        if self.gate_center_um <= 0 or self.gate_angle_deg <= 0 or self.radius_window <= 0:
+        gates = (self.gate_center_um, self.gate_angle_deg, self.gate_tip_um, self.radius_window)
+        if min(gates) <= 0:
             raise ValueError("TrackConfig: gates and the radius window must be positive")
         if self.max_lost_frames < 0:
             raise ValueError(f"TrackConfig.max_lost_frames = {self.max_lost_frames!r}: < 0")
@@ -105,6 +116,9 @@ class Tracker:
         Species preset (scale estimation and checks).
     config : TrackConfig, optional
         Tracking settings.
+    expect_cell : Expected, optional
+        Where the cytoplasm's centre is searched while the track has none (the first frame, or
+        after the cell was lost): where a set-up holds the cell. The whole image when None.
     """
 
     def __init__(
@@ -114,22 +128,33 @@ class Tracker:
         method: str = "auto",
         species: str = "porcine",
         config: TrackConfig | None = None,
+        expect_cell: Expected | None = None,
     ) -> None:
         self.um_per_px = um_per_px
         self.method = method
         self.species = species
         self.config = config or TrackConfig()
+        self.expect_cell = expect_cell
         self._last: dict[str, Any] = dict.fromkeys(STEPS)
         self._lost = dict.fromkeys(STEPS, 0)
         self._omega_deg = 0.0
+        self._needle_shift_px = (0.0, 0.0)
 
-    def update(self, frame: NDArray[Any]) -> Detection:
+    def update(
+        self, frame: NDArray[Any], needle_shift_px: tuple[float, float] | None = None
+    ) -> Detection:
         """Detect one frame and fuse it with the track.
 
         Parameters
         ----------
         frame : ndarray
             The next frame (as :func:`calibration.pipeline.detect` accepts).
+        needle_shift_px : tuple of float, optional
+            The injection pipette's commanded move since the previous frame [px], where the
+            caller drives the manipulator. The tip is then dead-reckoned: predicted by the
+            move, corrected towards the detection by ``TrackConfig.needle_gain`` only, and not
+            at all while the tip is inside the zona (where the needle's end is hidden against
+            the zona and the detection stops at its edge); it is never lost.
 
         Returns
         -------
@@ -137,12 +162,16 @@ class Tracker:
             The tracked result: smoothed where detected, predicted (status ``"predicted: ..."``)
             where missing for at most ``max_lost_frames`` frames.
         """
+        self._dead_reckoning = needle_shift_px is not None
+        self._needle_shift_px = (0.0, 0.0) if needle_shift_px is None else needle_shift_px
         det = detect(
             frame,
             self.um_per_px,
             method=self.method,
             species=self.species,
             radius_range_um=self._radius_range(),
+            cytoplasm_near=self._expected_cell(),
+            tip_near=self._expected_tip(),
         )
         self.um_per_px = det.um_per_px
         fused: dict[str, Any] = {}
@@ -150,6 +179,21 @@ class Tracker:
         for k in STEPS:
             fused[k], status[k] = self._fuse(k, getattr(det, k), det.status.get(k, "ok"))
         return dataclasses.replace(det, status=status, **fused)
+
+    def _expected_cell(self) -> Expected | None:
+        """The disc the cytoplasm's centre is searched in."""
+        c = self._last["cytoplasm"]
+        if c is None or self.um_per_px is None:
+            return self.expect_cell
+        return Expected(c.center_px, self.config.gate_center_um)
+
+    def _expected_tip(self) -> Expected | None:
+        """The disc the injection pipette's tip is searched in (None: the whole image)."""
+        p = self._last["injection_pipette"]
+        lost = self._lost["injection_pipette"] > self.config.max_lost_frames
+        if p is None or self.um_per_px is None or lost:
+            return None
+        return Expected(self._predict("injection_pipette", p).tip_px, self.config.gate_tip_um)
 
     def _radius_range(self) -> tuple[float, float]:
         """The cytoplasm's radius range: near the previous radius once the track has one."""
@@ -163,6 +207,8 @@ class Tracker:
     def _fuse(self, key: str, new: Any, reason: str) -> tuple[Any, str]:
         """Fuse one structure's detection with its track; returns (result, status)."""
         prev = self._last[key]
+        if key == "injection_pipette" and self._dead_reckoning and prev is not None:
+            return self._dead_reckon_needle(new, prev, reason)
         if new is not None and prev is not None and not self._plausible(key, new, prev):
             reason = f"{key.replace('_', ' ')} jumped away from its track"
             new = None
@@ -175,9 +221,44 @@ class Tracker:
             self._last[key] = pred
             return pred, f"predicted: {reason}"
         self._lost[key] = 0
-        out = new if prev is None else self._smooth(key, new, prev)
+        out = new if prev is None else self._smooth(key, new, self._predict(key, prev))
         self._last[key] = out
         return out, "ok"
+
+    def _dead_reckon_needle(self, new: Any, prev: Any, reason: str) -> tuple[Any, str]:
+        """The needle moved by its commanded move, corrected a little by its detection.
+
+        A needle not seen near its prediction (outside the zona) for more than
+        ``max_lost_frames`` frames is searched in the whole image, and the track restarts
+        where it is found: a wrong first detection does not hold the track for ever.
+        """
+        key = "injection_pipette"
+        pred = self._predict(key, prev)
+        if new is not None and self._lost[key] > self.config.max_lost_frames:
+            self._last[key], self._lost[key] = new, 0
+            return new, "ok"
+        inside = self._inside_zona(pred.tip_px)
+        if new is None or inside:
+            self._lost[key] += 0 if inside else 1
+            self._last[key] = pred
+            return pred, f"dead-reckoned: {'the tip is inside the zona' if inside else reason}"
+        a = self.config.needle_gain
+        blend = {
+            f: tuple(
+                a * x + (1 - a) * y for x, y in zip(getattr(new, f), getattr(pred, f), strict=True)
+            )
+            for f in ("tip_px", "upper_left_px")
+        }
+        self._last[key], self._lost[key] = dataclasses.replace(pred, **blend), 0
+        return self._last[key], "ok"
+
+    def _inside_zona(self, xy_px: tuple[float, float]) -> bool:
+        """Whether a point lies inside the track's zona ellipse."""
+        z = self._last["zona"]
+        if z is None:
+            return False
+        dx, dy = xy_px[0] - z.center_px[0], -(xy_px[1] - z.center_px[1])
+        return math.hypot(dx, dy) < float(z.radius_px(math.atan2(dy, dx)))
 
     def _plausible(self, key: str, new: Any, prev: Any) -> bool:
         """Whether a detection is within the gates of its prediction."""
@@ -191,7 +272,18 @@ class Tracker:
         return True
 
     def _predict(self, key: str, prev: Any) -> Any:
-        """The structure one frame on: the polar body turns on at its angular velocity."""
+        """The structure one frame on (the others stay where they were).
+
+        The polar body turns on at its angular velocity, the injection pipette moves by its
+        commanded move.
+        """
+        if key == "injection_pipette":
+            dx, dy = self._needle_shift_px
+            return dataclasses.replace(
+                prev,
+                tip_px=(prev.tip_px[0] + dx, prev.tip_px[1] + dy),
+                upper_left_px=(prev.upper_left_px[0] + dx, prev.upper_left_px[1] + dy),
+            )
         if key != "polar_body":
             return prev
         c = self._last["cytoplasm"]
@@ -203,20 +295,23 @@ class Tracker:
         center = (c.center_px[0] + d * math.cos(a), c.center_px[1] - d * math.sin(a))
         return dataclasses.replace(prev, angle_deg=angle, center_px=center)
 
-    def _smooth(self, key: str, new: Any, prev: Any) -> Any:
-        """Exponential smoothing of positions and sizes; alpha-beta filter of the angle."""
+    def _smooth(self, key: str, new: Any, pred: Any) -> Any:
+        """Exponential smoothing towards the prediction; alpha-beta filter of the angle.
+
+        Positions and sizes move from ``pred`` (:meth:`_predict`) towards ``new``; the polar
+        body's angle and angular velocity follow the alpha-beta filter.
+        """
         a = self.config.smoothing
         changes: dict[str, Any] = {}
         for f in dataclasses.fields(new):
-            v, p = getattr(new, f.name), getattr(prev, f.name)
+            v, p = getattr(new, f.name), getattr(pred, f.name)
             if f.name in ("center_px", "tip_px", "upper_left_px", "axes_px", "bbox_px"):
                 changes[f.name] = tuple(a * x + (1 - a) * y for x, y in zip(v, p, strict=True))
             elif f.name in ("radius_px", "outer_diameter_px"):
                 changes[f.name] = a * v + (1 - a) * p
         if key == "polar_body":
-            pred = prev.angle_deg + self._omega_deg
-            err = _wrap_deg(new.angle_deg - pred)
-            changes["angle_deg"] = _wrap_deg(pred + self.config.angle_gain * err)
+            err = _wrap_deg(new.angle_deg - pred.angle_deg)
+            changes["angle_deg"] = _wrap_deg(pred.angle_deg + self.config.angle_gain * err)
             self._omega_deg += self.config.velocity_gain * err
             changes["center_px"] = new.center_px
         elif key == "zona":

@@ -224,3 +224,18 @@ def test_layering_agents_and_calibration_do_not_import_each_other():
         for path in (ROOT / package).rglob("*.py"):
             text = path.read_text(encoding="utf-8")
             assert not re.search(regex, text, re.MULTILINE), path
+
+
+def test_the_loop_reads_the_held_cell_not_a_neighbour():
+    # episode 1's imaging style puts neighbouring oocytes in the field; a search of the whole
+    # image takes one of them (test_expected.py), the loop's tracker keeps to the held cell
+    env = MicrographObservation(cellsim.make_env(stack=1, obs_mode="state"))
+    _, info = env.reset(seed=1)
+    s = env.renderer.um_per_px
+    assert math.dist(env._perception.origin_px, env.renderer.center_px) * s <= 9.0
+    errors = [info["vision_tip_error_um"]]
+    for _ in range(3):
+        *_, info = env.step(3)
+        errors.append(info["vision_tip_error_um"])
+    assert max(errors) <= 9.0, errors  # measured: 4.5-5.6 µm (origin 5.3 µm off)
+    assert "injection_pipette" not in info["vision_lost_structures"]

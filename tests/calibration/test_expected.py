@@ -1,0 +1,153 @@
+"""Searching where a tracker expects a structure, and dead reckoning of the injection pipette.
+
+The vision loop renders the held cell where its set-up holds it and drives the needle itself:
+the detector is told where to look (:class:`calibration.detect.Expected`), and the tracker
+predicts the needle from its commanded moves.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import calibration.track as track
+import cellsim
+from calibration.detect import Cytoplasm, Expected, InjectionPipette, Zona
+from calibration.loop import MICROGRAPH_STREAM, MicrographRenderer
+from calibration.pipeline import STEPS, Detection, detect
+from calibration.track import TrackConfig, Tracker
+
+
+def _scene(env_seed: int, style_seed: int):
+    """A micrograph of a reset env's state, with the true cell centre and tip [px]."""
+    env = cellsim.make_env(obs_mode="state")
+    env.reset(seed=env_seed)
+    world = env.unwrapped.world
+    r = MicrographRenderer(np.random.default_rng([style_seed, MICROGRAPH_STREAM]))
+    s = r.um_per_px
+    tip = (r.center_px[0] + world.tip_um[0] / s, r.center_px[1] - world.tip_um[1] / s)
+    return r.render(world).image, s, r.center_px, tip
+
+
+@pytest.fixture(scope="module")
+def crowded():
+    """A scene whose imaging style puts neighbouring oocytes in the field (style seed 1)."""
+    return _scene(1, 1)
+
+
+def test_the_held_cell_is_found_where_it_is_expected(crowded):
+    image, s, center, tip = crowded
+    det = detect(image, s, cytoplasm_near=Expected(center, 40.0), tip_near=Expected(tip, 15.0))
+    assert det.cytoplasm is not None and det.zona is not None
+    # measured: 4.4 µm and 3.4 µm (the whole image's search takes a neighbour, 155 µm away)
+    assert math.dist(det.cytoplasm.center_px, center) * s <= 8.0
+    assert math.dist(det.injection_pipette.tip_px, tip) * s <= 7.0
+
+
+def test_nothing_is_made_up_where_no_cell_is_expected(crowded):
+    image, s, center, _ = crowded
+    empty = (center[0] + 150.0 / s, center[1] - 150.0 / s)  # medium, above the needle
+    det = detect(image, s, cytoplasm_near=Expected(empty, 10.0))
+    assert det.cytoplasm is None
+    assert "cytoplasm not found" in det.status["cytoplasm"]
+
+
+def test_no_needle_is_reported_far_from_its_prediction(crowded):
+    image, s, center, tip = crowded
+    det = detect(image, s, cytoplasm_near=Expected(center, 40.0),
+                 tip_near=Expected((tip[0], tip[1] + 60.0 / s), 10.0))  # fmt: skip
+    assert det.injection_pipette is None
+    assert "injection pipette not found" in det.status["injection_pipette"]
+
+
+@pytest.mark.parametrize(
+    ("center", "radius", "message"),
+    [((float("nan"), 1.0), 5.0, "finite"), ((1.0, 1.0), 0.0, "positive")],
+)
+def test_expected_is_validated(center, radius, message):
+    with pytest.raises(ValueError, match=message):
+        Expected(center, radius)
+
+
+# ------------------------------------------------------------------ dead reckoning, no images
+ZONA = Zona(center_px=(100.0, 100.0), axes_px=(60.0, 60.0), angle_deg=0.0)
+
+
+def _needle(x: float, y: float = 100.0) -> InjectionPipette:
+    return InjectionPipette(tip_px=(x, y), upper_left_px=(x + 6.0, y - 6.0), outer_diameter_px=6.0)
+
+
+class FakeDetect:
+    """Stands in for :func:`calibration.pipeline.detect`: returns the next scripted needle."""
+
+    def __init__(self, needles):
+        self.needles = list(needles)
+        self.calls = []
+
+    def __call__(self, frame, um_per_px, **kw):
+        self.calls.append(kw)
+        needle, near = self.needles.pop(0), kw.get("tip_near")
+        far = near is not None and needle is not None  # the detector keeps to the disc
+        if far and math.dist(needle.tip_px, near.center_px) * um_per_px > near.radius_um:
+            needle = None
+        status = dict.fromkeys(STEPS, "ok")
+        if needle is None:
+            status["injection_pipette"] = "injection pipette not found: hidden"
+        return Detection(
+            um_per_px, (200, 200), cytoplasm=Cytoplasm((100.0, 100.0), 45.0), zona=ZONA,
+            injection_pipette=needle, status=status,
+        )  # fmt: skip
+
+
+def test_the_needle_is_dead_reckoned_from_its_commanded_moves(monkeypatch):
+    # the needle moves 2 px left per frame; its detections err by +3 px every other frame,
+    # and it is not found on frame 3
+    truth = [200.0 - 2.0 * i for i in range(6)]
+    seen = [_needle(x + (3.0 if i % 2 else 0.0)) for i, x in enumerate(truth)]
+    seen[3] = None
+    fake = FakeDetect(seen)
+    monkeypatch.setattr(track, "detect", fake)
+    tracker = Tracker(1.0, config=TrackConfig(needle_gain=0.2))
+    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
+    out += [tracker.update(np.zeros((2, 2)), (-2.0, 0.0)) for _ in range(5)]
+    tips = [d.injection_pipette.tip_px[0] for d in out]
+    assert all(abs(t - x) <= 1.0 for t, x in zip(tips, truth, strict=True)), tips
+    assert out[3].status["injection_pipette"].startswith("dead-reckoned: injection pipette")
+    assert out[3].injection_pipette.tip_px[0] == pytest.approx(tips[2] - 2.0)
+    # from frame 1 on the detector was told where the tip was predicted
+    assert fake.calls[0]["tip_near"] is None
+    assert fake.calls[2]["tip_near"].center_px == pytest.approx((tips[1] - 2.0, 100.0))
+
+
+def test_inside_the_zona_the_detection_does_not_pull_the_tip(monkeypatch):
+    # the needle presses into the zona (edge at x = 160); the detector stops at the edge
+    truth = [163.0, 161.0, 159.0, 157.0]
+    monkeypatch.setattr(track, "detect", FakeDetect([_needle(163.0)] + [_needle(160.0)] * 3))
+    tracker = Tracker(1.0)
+    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
+    out += [tracker.update(np.zeros((2, 2)), (-2.0, 0.0)) for _ in range(3)]
+    assert [d.injection_pipette.tip_px[0] for d in out] == pytest.approx(
+        [163.0, 160.0 * 0.2 + 161.0 * 0.8, *(t - 0.2 for t in truth[2:])]
+    )
+    assert out[-1].status["injection_pipette"] == "dead-reckoned: the tip is inside the zona"
+
+
+def test_without_commanded_moves_the_needle_is_smoothed_as_before(monkeypatch):
+    monkeypatch.setattr(track, "detect", FakeDetect([_needle(200.0), None, _needle(190.0)]))
+    tracker = Tracker(1.0, config=TrackConfig(smoothing=0.5))
+    out = [tracker.update(np.zeros((2, 2))) for _ in range(3)]
+    assert out[1].status["injection_pipette"].startswith("predicted: injection pipette")
+    assert out[1].injection_pipette.tip_px[0] == 200.0
+    assert out[2].injection_pipette.tip_px[0] == pytest.approx(195.0)
+
+
+def test_a_wrong_first_needle_does_not_hold_the_track(monkeypatch):
+    # the first frame takes a stray line 50 px from the needle; near that line nothing is seen,
+    # and after max_lost_frames the whole image is searched again and the track restarts
+    monkeypatch.setattr(track, "detect", FakeDetect([_needle(250.0)] + [_needle(200.0)] * 8))
+    tracker = Tracker(1.0, config=TrackConfig(max_lost_frames=5))
+    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0)) for _ in range(9)]
+    tips = [d.injection_pipette.tip_px[0] for d in out]
+    assert tips[:7] == [250.0] * 7
+    assert all(d.status["injection_pipette"].startswith("dead-reckoned") for d in out[1:7])
+    assert tips[7:] == [200.0, 200.0] and out[7].status["injection_pipette"] == "ok"
