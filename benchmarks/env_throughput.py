@@ -231,6 +231,45 @@ def vec_rate(n_envs: int, steps: int) -> float:
     return r
 
 
+def print_workloads(
+    modes: Sequence[str],
+    med: dict[str, float],
+    cell: dict[str, str],
+    contact: dict[str, list[float]],
+    replays: dict[str, list[ReplayStats]] | None,
+    anchor: float,
+) -> None:
+    """Print the table of both workloads per observation mode, and the goals not met."""
+    print(
+        "| obs_mode | workload | steps/s (median of rounds) | × CartPole-v1 | steps in contact"
+        " | goal | met |"
+    )
+    print("|---|---|---:|---:|---:|---:|---|")
+    unmet = []
+    for m in modes:
+        rows = [("random actions", med[cell[m]], statistics.fmean(contact[m]))]
+        if replays:
+            reps = replays[m]
+            rows.append(
+                (
+                    "expert replay",
+                    statistics.median(s.rate for s in reps),
+                    sum(s.in_contact for s in reps) / sum(s.steps for s in reps),
+                )
+            )
+        for workload, value, fraction in rows:
+            ratio = value / anchor
+            met = ratio >= GOALS[m]
+            if not met:
+                unmet.append(f"{m} / {workload}")
+            print(
+                f"| {m} | {workload} | {value:,.0f} | {ratio:.2f} | {fraction:.3f}"
+                f" | ≥ {GOALS[m]:g}× | {'yes' if met else 'no'} |"
+            )
+    print()
+    print("Goals: all met." if not unmet else f"Goals not met: {', '.join(unmet)}.")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=20000, help="random actions per round")
@@ -276,34 +315,7 @@ def main() -> None:
     else:
         print("Expert replay: skipped (--episodes 0).")
     print()
-    print(
-        "| obs_mode | workload | steps/s (median of rounds) | × CartPole-v1 | steps in contact"
-        " | goal | met |"
-    )
-    print("|---|---|---:|---:|---:|---:|---|")
-    unmet = []
-    for m in modes:
-        rows = [("random actions", med[cell[m]], statistics.fmean(contact[m]))]
-        if recorded:
-            reps = replays[m]
-            rows.append(
-                (
-                    "expert replay",
-                    statistics.median(s.rate for s in reps),
-                    sum(s.in_contact for s in reps) / sum(s.steps for s in reps),
-                )
-            )
-        for workload, value, fraction in rows:
-            ratio = value / anchor
-            met = ratio >= GOALS[m]
-            if not met:
-                unmet.append(f"{m} / {workload}")
-            print(
-                f"| {m} | {workload} | {value:,.0f} | {ratio:.2f} | {fraction:.3f}"
-                f" | ≥ {GOALS[m]:g}× | {'yes' if met else 'no'} |"
-            )
-    print()
-    print("Goals: all met." if not unmet else f"Goals not met: {', '.join(unmet)}.")
+    print_workloads(modes, med, cell, contact, replays if recorded else None, anchor)
 
     one = vec_rate(1, args.steps // 2)
     two = vec_rate(2, args.steps // 2)

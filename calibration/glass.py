@@ -280,9 +280,7 @@ def find_injection_pipette(
     x0, y0, min_um = 0, 0, _NEEDLE_MIN_LENGTH_UM
     if near is not None:
         near = near.scaled(k)
-        g, x0, y0 = _needle_band(g, s, near)
-        visible_um = (w0 / k - 1 - near.center_px[0]) * s
-        min_um = min(min_um, max(0.5 * visible_um, _NEEDLE_MIN_NEAR_UM))
+        g, x0, y0, min_um = _needle_band(g, s, near)
     best: tuple[Any, ...] = (-np.inf, 0.0, 0.0, 0.0, None)
     for sig_um in _NEEDLE_SIGMAS_UM:
         best = max(best, _best_ray(_ridge(g, max(0.7, sig_um / s)), s), key=lambda b: b[0])
@@ -314,13 +312,18 @@ def find_injection_pipette(
 
 def _needle_band(
     g: NDArray[np.float32], s: float, near: Expected
-) -> tuple[NDArray[np.float32], int, int]:
+) -> tuple[NDArray[np.float32], int, int, float]:
     """The part of the image that a needle from the right border to ``near`` crosses.
 
-    Returns the crop and its offset (x, y): the columns from just left of the disc to the
-    right border, the rows that rays at up to the steepest needle angle from there reach.
+    Returns the crop, its offset (x, y) and the evidence a needle needs there [µm]. The crop
+    has the columns from just left of the disc to the right border and the rows that rays at up
+    to the steepest needle angle from there reach; the evidence is half the glass visible from
+    the expected tip to the border (at least :data:`_NEEDLE_MIN_NEAR_UM`, at most
+    :data:`_NEEDLE_MIN_LENGTH_UM`).
     """
     h, w = g.shape
+    visible_um = (w - 1 - near.center_px[0]) * s
+    min_um = min(_NEEDLE_MIN_LENGTH_UM, max(0.5 * visible_um, _NEEDLE_MIN_NEAR_UM))
     x, y = near.center_px
     r = near.radius_um / s
     x0 = int(min(max(0.0, x - r - 2 * _NEEDLE_SIDE_UM / s), w - 16))
@@ -329,7 +332,7 @@ def _needle_band(
     y0, y1 = max(0, math.floor(y - dy)), min(h, math.ceil(y + dy) + 1)
     if y1 - y0 < 16:
         raise DetectionError("injection pipette not found: the expected tip is outside the image")
-    return g[y0:y1, x0:], x0, y0
+    return g[y0:y1, x0:], x0, y0, min_um
 
 
 def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
