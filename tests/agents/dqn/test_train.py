@@ -705,3 +705,14 @@ def test_lift_action_moves_out_of_the_cell_after_a_turn():
     assert lifted > 50
     with pytest.raises(ValueError, match="lift_explore_prob"):
         tiny(lift_explore_prob=-0.1)
+
+
+def test_the_same_seed_gives_identical_weights_and_another_seed_does_not(tmp_path, expert_demos):
+    # budgets in env steps and updates only (no wall-clock limit): a seed means one run
+    nets = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        result = train(tiny(seed=seed), tmp_path / name, demos=expert_demos)
+        nets[name] = load_checkpoint(result.checkpoint)["network"]
+    assert nets["a"].keys() == nets["b"].keys()
+    assert all(torch.equal(nets["a"][k], nets["b"][k]) for k in nets["a"])
+    assert not all(torch.equal(nets["a"][k], nets["c"][k]) for k in nets["a"])
