@@ -377,10 +377,11 @@ def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[Any, ...]:
             v[: off + strip] = v[h - off - strip :] = -np.inf
             r = int(np.argmax(v))
             if v[r] > best[0]:
+                evidence = float(v[r])
                 r = _leftmost_wall(v, j, r, off, s)
                 tip_x = xa - int(j[r])
                 row = np.nan_to_num(contrast[r], nan=0.0)
-                best = (float(v.max()), float(tip_x), float(map_y[r, tip_x]), float(ang), row)
+                best = (evidence, float(tip_x), float(map_y[r, tip_x]), float(ang), row)
     return best
 
 

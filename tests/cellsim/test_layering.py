@@ -1,4 +1,4 @@
-"""The physics core imports neither gymnasium, torch nor OpenCV (DESIGN.md, import direction)."""
+"""The physics core imports neither gymnasium, torch nor OpenCV (layers know only those below)."""
 
 import ast
 from pathlib import Path

@@ -75,7 +75,7 @@ def test_threshold_depth_by_hand():
 
 
 def test_threshold_depth_over_paper_ranges_is_a_few_steps():
-    # DESIGN.md: 3-6 µm at the best angle across the paper's ranges (corners checked).
+    # the model's expectation: 3-6 µm at the best angle across the paper's ranges (corners checked)
     corners = [
         (e, mu_h, mu_i, p)
         for e in (8000.0, 12000.0)
