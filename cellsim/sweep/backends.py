@@ -1,6 +1,6 @@
 """Where sweep cells run: a process pool on this machine, or Ray tasks on a cluster.
 
-Both backends take the same :class:`~cellsim.sweep.cells.SweepTask` and cells and yield
+Both backends take a task and cells and yield
 ``(cell, rows)`` as cells finish, in completion order; the table is sorted by cell at the end,
 and each cell's numbers depend only on the task and the cell (its seed), so the backend and the
 number of workers never change the table.
@@ -26,10 +26,9 @@ import socket
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any
+from typing import Any, Protocol
 
 from cellsim.errors import CellsimError, require
-from cellsim.sweep.cells import SweepTask, run_cell
 from cellsim.sweep.spec import Cell
 
 __all__ = ["BACKENDS", "LocalBackend", "RayBackend", "make_backend"]
@@ -39,11 +38,27 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 
 Result = tuple[Cell, list[dict[str, Any]]]
 
-_WORKER_TASK: SweepTask | None = None
+
+class Task(Protocol):
+    """What a backend runs: a picklable object that computes one cell's rows.
+
+    :class:`cellsim.sweep.cells.Task` (a parameter sweep) and
+    :class:`cellsim.sweep.seeds.SeedsTask` (training seeds) are the two.
+    """
+
+    @property
+    def preload(self) -> tuple[str, ...]:
+        """Modules a pool worker imports before its first cell."""
+
+    def run(self, cell: Cell) -> list[dict[str, Any]]:
+        """The cell's rows."""
+
+
+_WORKER_TASK: Task | None = None
 """The sweep task of this pool worker process (set by :func:`_init_worker`)."""
 
 
-def _init_worker(task: SweepTask) -> None:
+def _init_worker(task: Task) -> None:
     global _WORKER_TASK
     # Ctrl-C reaches the whole process group; the driver decides what to do with the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -52,7 +67,7 @@ def _init_worker(task: SweepTask) -> None:
 
 def _pool_run_cell(cell: Cell) -> list[dict[str, Any]]:
     assert _WORKER_TASK is not None, "pool worker not initialised"
-    return run_cell(_WORKER_TASK, cell)
+    return _WORKER_TASK.run(cell)
 
 
 def _context() -> multiprocessing.context.BaseContext:
@@ -82,12 +97,12 @@ class LocalBackend:
             raise CellsimError(f"--workers {workers}: must be ≥ 1")
         self.workers = int(workers)
 
-    def run(self, task: SweepTask, cells: Sequence[Cell]) -> Iterator[Result]:
+    def run(self, task: Task, cells: Sequence[Cell]) -> Iterator[Result]:
         """Yield ``(cell, rows)`` for every cell, as they finish.
 
         Parameters
         ----------
-        task : SweepTask
+        task : Task
             What each cell computes.
         cells : sequence of Cell
             The cells to run.
@@ -99,15 +114,12 @@ class LocalBackend:
         """
         if self.workers == 1 or len(cells) <= 1:
             for cell in cells:
-                yield cell, run_cell(task, cell)
+                yield cell, task.run(cell)
             return
         ctx = _context()
         if ctx.get_start_method() == "forkserver":
-            # Workers fork from a server that has already imported the sweep (and the agents).
-            preload = ["cellsim.sweep.cells"]
-            if task.metric == "evaluate":  # the env (gymnasium, OpenCV) and the policies
-                preload += ["cellsim.env", "agents.evaluate", "agents.expert"]
-            ctx.set_forkserver_preload(preload)
+            # Workers fork from a server that has already imported what the task needs.
+            ctx.set_forkserver_preload(list(task.preload))
         pool = ProcessPoolExecutor(
             max_workers=min(self.workers, len(cells)),
             mp_context=ctx,
@@ -209,12 +221,12 @@ class RayBackend:
             ) from None
         return True
 
-    def run(self, task: SweepTask, cells: Sequence[Cell]) -> Iterator[Result]:
+    def run(self, task: Task, cells: Sequence[Cell]) -> Iterator[Result]:
         """Yield ``(cell, rows)`` for every cell, as the Ray tasks finish.
 
         Parameters
         ----------
-        task : SweepTask
+        task : Task
             What each cell computes (put once in the object store).
         cells : sequence of Cell
             The cells to run.
@@ -285,8 +297,8 @@ def _check_reachable(address: str) -> None:
         ) from None
 
 
-def _ray_run_cell(task: SweepTask, cell: Cell) -> list[dict[str, Any]]:
-    return run_cell(task, cell)
+def _ray_run_cell(task: Task, cell: Cell) -> list[dict[str, Any]]:
+    return task.run(cell)
 
 
 def make_backend(

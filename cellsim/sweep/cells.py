@@ -123,6 +123,17 @@ class SweepTask:
     randomize_others: bool = True
     angles_deg: tuple[float, ...] = DEFAULT_ANGLES_DEG
 
+    @property
+    def preload(self) -> tuple[str, ...]:
+        """Modules a pool worker imports first (for ``evaluate``: the env and the agents too)."""
+        if self.metric == "evaluate":  # the env (gymnasium, OpenCV) and the policies
+            return ("cellsim.sweep.cells", "cellsim.env", "agents.evaluate", "agents.expert")
+        return ("cellsim.sweep.cells",)
+
+    def run(self, cell: Cell) -> list[dict[str, Any]]:
+        """The cell's rows (:func:`run_cell`); what a backend calls."""
+        return run_cell(self, cell)
+
     def base_id(self) -> str:
         """Short hash of what the sweep holds fixed: the preset's values (and ranges, if drawn).
 
