@@ -671,6 +671,9 @@ def load_demos(path: str | os.PathLike[str]) -> DemoDataset:
         If the file is missing, not a demonstrations file, or inconsistent (one line).
     """
     src = Path(path)
+    if src.is_dir():
+        hint = f" (did you mean {src / 'demos.npz'}?)" if (src / "demos.npz").is_file() else ""
+        raise CellsimError(f"{src} is a directory, not a demonstrations file{hint}")
     if not src.is_file():
         raise CellsimError(f"demonstrations file {src} does not exist")
     try:

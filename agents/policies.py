@@ -15,7 +15,7 @@ import numpy as np
 
 from cellsim.errors import CellsimError
 
-__all__ = ["POLICY_NAMES", "Policy", "RandomPolicy", "make_policy"]
+__all__ = ["POLICY_NAMES", "Policy", "RandomPolicy", "make_policy", "resolve_policy_spec"]
 
 POLICY_NAMES: tuple[str, ...] = ("expert", "probing-expert", "noisy-expert", "naive", "random")
 """Built-in policies accepted by :func:`make_policy` (besides ``PATH.pt`` checkpoints)."""
@@ -69,14 +69,50 @@ class RandomPolicy:
         return int(self._rng.integers(5))
 
 
+RUN_CHECKPOINT = "best.pt"
+"""The checkpoint of a ``cellsim train`` run directory that a policy spec naming the directory
+means (the best evaluation so far)."""
+
+
+def resolve_policy_spec(spec: str) -> str:
+    """The policy spec with a training run directory replaced by its checkpoint.
+
+    Parameters
+    ----------
+    spec : str
+        A built-in name, a checkpoint ``PATH.pt`` or a ``cellsim train`` run directory.
+
+    Returns
+    -------
+    str
+        ``spec`` itself, or ``RUN_DIR/best.pt`` (the path as given, joined) for a run directory.
+
+    Raises
+    ------
+    CellsimError
+        For a directory without ``best.pt``.
+    """
+    spec = str(spec)
+    if spec in POLICY_NAMES or not Path(spec).is_dir():
+        return spec
+    best = Path(spec) / RUN_CHECKPOINT
+    if not best.is_file():
+        raise CellsimError(
+            f"policy {spec!r} is a directory without {RUN_CHECKPOINT}: give a checkpoint"
+            " PATH.pt or a `cellsim train` run directory"
+        )
+    return str(best)
+
+
 def make_policy(spec: str, **options: Any) -> Policy:
     """Build a policy from its name or a DQN checkpoint path.
 
     Parameters
     ----------
     spec : str
-        ``"expert"``, ``"noisy-expert"``, ``"naive"``, ``"random"``, or the path of a trained DQN
-        checkpoint ``*.pt`` (loaded by ``agents.dqn.load_policy``).
+        ``"expert"``, ``"noisy-expert"``, ``"naive"``, ``"random"``, the path of a trained DQN
+        checkpoint ``*.pt`` (loaded by ``agents.dqn.load_policy``) or a ``cellsim train`` run
+        directory (its ``best.pt``, :func:`resolve_policy_spec`).
     **options
         Keyword arguments of the policy's class, e.g. ``action_noise=0.1`` for
         ``noisy-expert`` (:class:`agents.expert.NoisyExpertPolicy`).
@@ -99,7 +135,7 @@ def make_policy(spec: str, **options: Any) -> Policy:
         "naive": NaivePolicy,
         "random": RandomPolicy,
     }
-    spec = str(spec)
+    spec = resolve_policy_spec(spec)
     if spec in builders:
         try:
             return builders[spec](**options)
@@ -110,8 +146,8 @@ def make_policy(spec: str, **options: Any) -> Policy:
     if spec.endswith(".pt"):
         return _load_checkpoint_policy(spec, options)
     raise CellsimError(
-        f"unknown policy {spec!r}: expected one of {', '.join(POLICY_NAMES)}"
-        " or a checkpoint PATH.pt"
+        f"unknown policy {spec!r}: expected one of {', '.join(POLICY_NAMES)},"
+        " a checkpoint PATH.pt or a run directory"
     )
 
 
@@ -129,9 +165,11 @@ def _load_checkpoint_policy(spec: str, options: dict[str, Any]) -> Policy:
             f"cannot load {spec!r}: the DQN agent (agents.dqn) is not available ({exc})"
         ) from None
     try:
-        return load_policy(path, **options)
+        policy = load_policy(path, **options)
     except CellsimError as exc:
         raise CellsimError(f"policy checkpoint {spec!r}: {exc}") from None
     except Exception as exc:  # a corrupt file can fail anywhere inside torch.load
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise CellsimError(f"policy checkpoint {spec!r} cannot be loaded: {first}") from None
+    policy.name = f"dqn:{spec}"  # the path as given: two runs' best.pt stay apart in reports
+    return policy

@@ -31,6 +31,14 @@ def batches(fn, n_moves: int, batch: int = 1000) -> float:
     return statistics.median(times)
 
 
+def _indenting(p: SimParams, b: float) -> World:
+    """A world whose pipette indents the cell 6 µm from above (a world cannot start inside)."""
+    world = World(p, 1.0, (-5.0, b + 1.0))
+    for _ in range(7):
+        world.move(0.0, -1.0)
+    return world
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--moves", type=int, default=20000)
@@ -41,10 +49,10 @@ def main() -> None:
 
     free = World(p, 1.0, (150.0, 0.0))
     free_us = batches(lambda i: free.move(*slide[i % 2]), args.moves)
-    touching = World(p, 1.0, (-5.0, b - 6.0))
+    touching = _indenting(p, b)
     contact_us = batches(lambda i: touching.move(*slide[i % 2]), args.moves)
     # Anchor: pymunk's own contact geometry for the same pair of shapes, no Python physics.
-    anchor = World(p, 1.0, (-5.0, b - 6.0))
+    anchor = _indenting(p, b)
     pip, cell = anchor._pipette_shape, anchor._cell_shape
     bare_us = batches(lambda i: pip.shapes_collide(cell), args.moves)
 

@@ -262,37 +262,15 @@ def contact_geometry(
     a, b = params.cell.semi_major_um, params.cell.semi_minor_um
     th = major_axis_angle_rad
     d = params.pipettes.injection_outer_diameter_um
-    bevel = d / math.tan(2.0 * params.pipettes.half_apex_rad)
     tx, ty = tip_um
     if tx > a or ty > a or ty + d < -a or tx + 1000.0 < -a:  # bounding boxes apart
         return 0.0, math.nan, None
-    far = 1000.0
-    poly = np.array([[tx, ty], [tx + far, ty], [tx + far, ty + d], [tx + bevel, ty + d]])
+    poly = _pipette_polygon(tip_um, params)
     t = np.linspace(0.0, 2 * math.pi, n_samples, endpoint=False)
     c, s = math.cos(th), math.sin(th)
     ex = a * np.cos(t) * c - b * np.sin(t) * s
     ey = a * np.cos(t) * s + b * np.sin(t) * c
-    # signed distances to the polygon's edges (counter-clockwise: inside is left of each edge)
-    best_depth, best_pt, best_cell = 0.0, None, None
-    p0 = poly
-    p1 = np.roll(poly, -1, axis=0)
-    ed = p1 - p0
-    nrm = np.column_stack([ed[:, 1], -ed[:, 0]]) / np.hypot(ed[:, 0], ed[:, 1])[:, None]
-    dist = (ex[:, None] - p0[None, :, 0]) * nrm[None, :, 0] + (ey[:, None] - p0[None, :, 1]) * nrm[
-        None, :, 1
-    ]
-    inside = (dist < 0).all(axis=1)
-    if inside.any():
-        depth = -dist.max(axis=1)  # distance to the nearest edge
-        depth = np.where(inside, depth, 0.0)
-        i = int(np.argmax(depth))
-        best_depth = float(depth[i])
-        j = int(np.argmax(dist[i]))
-        best_cell = (float(ex[i]), float(ey[i]))
-        best_pt = (
-            float(ex[i] - dist[i, j] * nrm[j, 0]),
-            float(ey[i] - dist[i, j] * nrm[j, 1]),
-        )
+    best_depth, best_pt, best_cell = _ellipse_inside_pipette(poly, ex, ey)
     for vx, vy in (poly[0], poly[3]):
         xr = vx * c + vy * s
         yr = -vx * s + vy * c
@@ -307,6 +285,49 @@ def contact_geometry(
     gamma = math.atan2(best_cell[1], best_cell[0]) - th
     alpha = float(mechanics.contact_normal_angle(gamma, a, b, th))
     return best_depth, alpha, best_pt
+
+
+def _pipette_polygon(tip_um: tuple[float, float], params: SimParams) -> NDArray[np.float64]:
+    """The simulator's pipette trapezoid at ``tip_um``, counter-clockwise, tip first [µm]."""
+    d = params.pipettes.injection_outer_diameter_um
+    bevel = d / math.tan(2.0 * params.pipettes.half_apex_rad)
+    tx, ty = tip_um
+    far = 1000.0
+    return np.array([[tx, ty], [tx + far, ty], [tx + far, ty + d], [tx + bevel, ty + d]])
+
+
+def _ellipse_inside_pipette(
+    poly: NDArray[np.float64], ex: NDArray[np.float64], ey: NDArray[np.float64]
+) -> tuple[float, tuple[float, float] | None, tuple[float, float] | None]:
+    """The ellipse point deepest inside the pipette polygon.
+
+    Returns
+    -------
+    depth_um : float
+        Its distance to the nearest polygon edge [µm] (0 when no point is inside).
+    pipette_point_um, cell_point_um : tuple of float or None
+        Its projection on that edge and the point itself (None when no point is inside).
+    """
+    # signed distances to the polygon's edges (counter-clockwise: inside is left of each edge)
+    p0 = poly
+    p1 = np.roll(poly, -1, axis=0)
+    ed = p1 - p0
+    nrm = np.column_stack([ed[:, 1], -ed[:, 0]]) / np.hypot(ed[:, 0], ed[:, 1])[:, None]
+    dist = (ex[:, None] - p0[None, :, 0]) * nrm[None, :, 0] + (ey[:, None] - p0[None, :, 1]) * nrm[
+        None, :, 1
+    ]
+    inside = (dist < 0).all(axis=1)
+    if not inside.any():
+        return 0.0, None, None
+    depth = -dist.max(axis=1)  # distance to the nearest edge
+    depth = np.where(inside, depth, 0.0)
+    i = int(np.argmax(depth))
+    j = int(np.argmax(dist[i]))
+    best_pt = (
+        float(ex[i] - dist[i, j] * nrm[j, 0]),
+        float(ey[i] - dist[i, j] * nrm[j, 1]),
+    )
+    return float(depth[i]), best_pt, (float(ex[i]), float(ey[i]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,8 +363,37 @@ def events_from_log(
     -------
     list of Event
     """
-    mu_h, mu_i = params.contact.mu_holding, params.contact.mu_injection
-    lock = float(mechanics.lock_half_angle(mu_h, mu_i))
+    lock = _lock_half_angle(params)
+    events: list[Event] = []
+    for depth, alpha, turned in _sliding_contacts(log, params, min_slide_deg):
+        sine = math.sin(abs(float(mechanics.wrap_angle(alpha))) - lock)
+        if sine > 0:
+            events.append(
+                Event(
+                    x_um2=depth**2 * sine,
+                    rotated=bool(turned > angle_tol_deg),
+                    depth_um=depth,
+                    alpha_deg=math.degrees(alpha),
+                )
+            )
+    return events
+
+
+def _lock_half_angle(params: SimParams) -> float:
+    """L = arctan μ_I + arctan μ_H [rad]: contacts with |α| ≤ L never turn the cell."""
+    return float(mechanics.lock_half_angle(params.contact.mu_holding, params.contact.mu_injection))
+
+
+def _sliding_contacts(
+    log: ManipulationLog, params: SimParams, min_slide_deg: float
+) -> list[tuple[float, float, float]]:
+    """The log's steps in contact whose contact point slid by at least ``min_slide_deg``.
+
+    Returns
+    -------
+    list of tuple
+        (indentation d [µm], contact normal α [rad], observed turn [deg]) per such step.
+    """
     polar = np.asarray(log.polar_angle_deg, dtype=np.float64)
     tips = np.asarray(log.tip_um, dtype=np.float64)
     theta0 = math.radians(log.scene.major_axis_angle_deg)
@@ -352,7 +402,7 @@ def events_from_log(
         log.scene.pipette_tip_um if log.scene.pipette_tip_um is not None else tips[0]
     )
     prev_polar = log.scene.polar_angle_deg
-    events: list[Event] = []
+    out: list[tuple[float, float, float]] = []
     for i in range(len(tips)):
         tip = tips[i]
         move = tip - prev_tip
@@ -367,18 +417,38 @@ def events_from_log(
         if depth > 0 and math.isfinite(alpha) and cpt is not None and np.any(move):
             before = math.atan2(cpt[1] - move[1], cpt[0] - move[0])
             dphi = math.degrees(float(mechanics.wrap_angle(math.atan2(cpt[1], cpt[0]) - before)))
-            sine = math.sin(abs(float(mechanics.wrap_angle(alpha))) - lock)
-            if abs(dphi) >= min_slide_deg and sine > 0:
-                events.append(
-                    Event(
-                        x_um2=depth**2 * sine,
-                        rotated=bool(turned > angle_tol_deg),
-                        depth_um=depth,
-                        alpha_deg=math.degrees(alpha),
-                    )
-                )
+            if abs(dphi) >= min_slide_deg:
+                out.append((depth, alpha, float(turned)))
         prev_tip, prev_polar = tip, float(polar[i])
-    return events
+    return out
+
+
+def _check_events(events: Sequence[Event], log: ManipulationLog, params: SimParams) -> None:
+    """Raise a :class:`CellsimError` that says why the events cannot identify the threshold."""
+    n_rotate = sum(e.rotated for e in events)
+    if events and 0 < n_rotate < len(events):
+        return
+    slides = _sliding_contacts(log, params, 0.05)
+    why = "cannot identify the rotation threshold"
+    if not slides:
+        raise CellsimError(
+            f"{why}: none of the log's {len(log.tip_um)} steps slides the pipette along the cell"
+            " in contact (poke deeper and shallower while sliding along the cell)"
+        )
+    if not events:
+        c = params.contact
+        lock = math.degrees(_lock_half_angle(params))
+        raise CellsimError(
+            f"{why}: all {len(slides)} sliding contacts of the log are inside the self-locking"
+            f" zone |alpha| <= {lock:.1f} deg that mu_holding = {c.mu_holding:g} and"
+            f" mu_injection = {c.mu_injection:g} give, where no force turns the cell"
+            " (check the friction values)"
+        )
+    kind = "no-rotate" if n_rotate else "rotate"
+    raise CellsimError(
+        f"{why}: the log has {len(events)} contact events and no {kind} event (poke deeper and"
+        " shallower while sliding along the cell)"
+    )
 
 
 def _threshold_point(
@@ -506,7 +576,7 @@ def fit_log(
     base : SimParams, optional
         Priors for every parameter (default: the porcine preset's nominal values).
     fixed : Mapping[str, float], optional
-        Measured values that override the priors (flat field names).
+        Measured values that override the priors (flat field names). It cannot hold ``free``.
     free : str, default "youngs_modulus_pa"
         Parameter solved for, one of :data:`FREE_PARAMETERS`.
     angle_tol_deg : float, default 0.05
@@ -519,13 +589,31 @@ def fit_log(
     Returns
     -------
     FitResult
+
+    Raises
+    ------
+    ValueError
+        If ``free`` is unknown or also fixed, or a fixed value is invalid.
+    CellsimError
+        If the log's events cannot identify the threshold (the message says why).
     """
+    fixed = dict(fixed or {})
+    if free not in FREE_PARAMETERS:
+        raise ValueError(
+            f"free parameter: expected one of {', '.join(FREE_PARAMETERS)}, got {free!r}"
+        )
+    if free in fixed:
+        raise ValueError(
+            f"{free} is both fixed (= {fixed[free]:g}) and the free parameter the fit solves"
+            " for: fix it and solve for another one, or leave it free"
+        )
     if base is None:
         from cellsim.params import load_preset
 
         base = load_preset("porcine").params
-    params = log.scene.sim_params(base).replace(**dict(fixed or {}))
+    params = log.scene.sim_params(base).replace(**fixed)
     events = events_from_log(log, params, angle_tol_deg=angle_tol_deg)
+    _check_events(events, log, params)
     c, ci, bracket, sep = fit_threshold(events, n_boot=n_boot, seed=seed)
     value = _solve_free(c, params, free)
     # the free parameter is monotone in C: map the interval's ends
@@ -595,56 +683,9 @@ def simulate_log(
     pol0 = float(rng.uniform(-180, 180)) if polar_angle_deg is None else float(polar_angle_deg)
     a = params.cell.semi_major_um
     start = (a + 30.0, 20.0)
-    world = World(params, math.radians(pol0), start, 0.0)
-    tips, pols, deps, alps = [], [], [], []
-
-    def record(r: Any) -> None:
-        tips.append(r.tip_um)
-        pols.append(math.degrees(r.polar_angle_rad) + rng.normal(0.0, angle_noise_deg))
-        deps.append(r.indentation_um)
-        alps.append(math.degrees(r.contact_angle_rad) if r.in_contact else math.nan)
-
-    def go_to(x: float, y: float) -> None:
-        while True:
-            tx, ty = world.tip_um
-            dx, dy = x - tx, y - ty
-            if abs(dx) < 1e-9 and abs(dy) < 1e-9:
-                return
-            step = min(1.0, math.hypot(dx, dy))
-            n = math.hypot(dx, dy)
-            r = world.move(dx / n * step, dy / n * step)
-            record(r)
-            if r.blocked:
-                return
-
+    script = _PokeScript(World(params, math.radians(pol0), start, 0.0), rng, angle_noise_deg)
     for _ in range(n_pokes):
-        # approach from the right at a height that gives contact angles of about 25-75°
-        ang = math.radians(rng.uniform(25.0, 75.0))
-        r_cell = world.params.cell.semi_minor_um
-        y = r_cell * math.sin(ang)
-        go_to(a + 25.0, world.tip_um[1])
-        go_to(a + 25.0, y)
-        # approach until contact
-        for _k in range(200):
-            r = world.move(-0.5, 0.0)
-            record(r)
-            if r.in_contact:
-                break
-        turned = 0
-        depth = 0.0
-        cycles = 0
-        while turned < 3 and depth < max_depth_um and cycles < 3 * max_depth_um / depth_step_um:
-            cycles += 1
-            r = world.move(-depth_step_um, 0.0)
-            record(r)
-            depth = r.indentation_um
-            for dy in (1.0, -1.0):
-                r = world.move(0.0, dy)
-                record(r)
-                if abs(r.rotation_rad) > 0:
-                    turned += 1
-        tx, ty = world.tip_um
-        go_to(tx + 25.0, ty)
+        script.poke(depth_step_um, max_depth_um)
     scene = Scene(
         params=params.to_dict(),
         major_axis_angle_deg=0.0,
@@ -654,12 +695,72 @@ def simulate_log(
     )
     return ManipulationLog(
         scene=scene,
-        tip_um=np.asarray(tips, dtype=np.float64),
-        polar_angle_deg=np.asarray(pols, dtype=np.float64),
-        indentation_um=np.asarray(deps, dtype=np.float64),
-        contact_angle_deg=np.asarray(alps, dtype=np.float64),
+        tip_um=np.asarray(script.tips, dtype=np.float64),
+        polar_angle_deg=np.asarray(script.polar, dtype=np.float64),
+        indentation_um=np.asarray(script.depths, dtype=np.float64),
+        contact_angle_deg=np.asarray(script.alphas, dtype=np.float64),
         truth=params.to_dict(),
     )
+
+
+class _PokeScript:
+    """The scripted manipulation of :func:`simulate_log`: moves a world and records each step."""
+
+    def __init__(self, world: Any, rng: np.random.Generator, angle_noise_deg: float) -> None:
+        self.world = world
+        self.rng = rng
+        self.angle_noise_deg = angle_noise_deg
+        self.tips: list[tuple[float, float]] = []
+        self.polar: list[float] = []
+        self.depths: list[float] = []
+        self.alphas: list[float] = []
+
+    def move(self, dx_um: float, dy_um: float) -> Any:
+        """Move the pipette and record the step (the polar angle with its noise)."""
+        r = self.world.move(dx_um, dy_um)
+        self.tips.append(r.tip_um)
+        self.polar.append(
+            math.degrees(r.polar_angle_rad) + self.rng.normal(0.0, self.angle_noise_deg)
+        )
+        self.depths.append(r.indentation_um)
+        self.alphas.append(math.degrees(r.contact_angle_rad) if r.in_contact else math.nan)
+        return r
+
+    def go_to(self, x: float, y: float) -> None:
+        """Move in steps of at most 1 µm straight to (x, y), or until a move is blocked."""
+        while True:
+            tx, ty = self.world.tip_um
+            dx, dy = x - tx, y - ty
+            if abs(dx) < 1e-9 and abs(dy) < 1e-9:
+                return
+            step = min(1.0, math.hypot(dx, dy))
+            n = math.hypot(dx, dy)
+            if self.move(dx / n * step, dy / n * step).blocked:
+                return
+
+    def poke(self, depth_step_um: float, max_depth_um: float) -> None:
+        """One poke: approach from the right, push-and-slide until it turns, retract."""
+        world = self.world
+        a = world.params.cell.semi_major_um
+        # approach from the right at a height that gives contact angles of about 25-75°
+        ang = math.radians(self.rng.uniform(25.0, 75.0))
+        y = world.params.cell.semi_minor_um * math.sin(ang)
+        self.go_to(a + 25.0, world.tip_um[1])
+        self.go_to(a + 25.0, y)
+        for _k in range(200):  # approach until contact
+            if self.move(-0.5, 0.0).in_contact:
+                break
+        turned = 0
+        depth = 0.0
+        cycles = 0
+        while turned < 3 and depth < max_depth_um and cycles < 3 * max_depth_um / depth_step_um:
+            cycles += 1
+            depth = self.move(-depth_step_um, 0.0).indentation_um
+            for dy in (1.0, -1.0):
+                if abs(self.move(0.0, dy).rotation_rad) > 0:
+                    turned += 1
+        tx, ty = world.tip_um
+        self.go_to(tx + 25.0, ty)
 
 
 def save_log(log: ManipulationLog, path: str | Path) -> None:

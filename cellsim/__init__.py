@@ -42,7 +42,8 @@ def make_env(stack: int = 4, **kwargs: Any) -> Any:
     **kwargs
         Arguments of :class:`cellsim.env.CellRotationEnv` (``obs_mode``, ``render_mode``,
         ``ranges``, ``randomize``, ``reward_weights``, ``max_episode_steps``, ``preset``,
-        ``stroke_memory``).
+        ``stroke_memory``, ``channel_axis``). ``channel_axis=True`` is for an unstacked pixel env
+        (``stack=1``): a stack already is the frames' channel axis.
 
     Returns
     -------
@@ -54,6 +55,11 @@ def make_env(stack: int = 4, **kwargs: Any) -> Any:
 
     if int(stack) < 1:
         raise ValueError(f"stack = {stack!r} must be ≥ 1")
+    if kwargs.get("channel_axis") and int(stack) > 1:
+        raise ValueError(
+            f"channel_axis = True with stack = {stack}: the stack is already the channel axis"
+            " (stack, 80, 80); use channel_axis only with stack = 1"
+        )
     spec = gym.spec(ENV_ID)
     if "max_episode_steps" in kwargs:
         # gym.make keeps a max_episode_steps argument for its own TimeLimit wrapper and does

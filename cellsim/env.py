@@ -31,7 +31,7 @@ from cellsim.task import (
     edge_margin_um,
     in_field_of_view,
 )
-from cellsim.world import MoveResult, World
+from cellsim.world import MoveResult, StartOverlapError, World
 
 __all__ = ["MEMORY_FIELDS", "RESET_OPTIONS", "STATE_FIELDS", "CellRotationEnv", "state_fields"]
 
@@ -135,7 +135,8 @@ class CellRotationEnv(gym.Env):
     ``obs_mode="pixels"`` (default): ``Box(0, 255, (80, 80), uint8)``, the abstract frame of
     Fig. 3(q) at 4 µm/px (background 0, holding pipette 100, cell 160, polar body 240, injection
     pipette 60, drawn anti-aliased with 1/16-px precision). Use :func:`cellsim.make_env` with
-    ``stack=4`` for the paper's 4×80×80 input.
+    ``stack=4`` for the paper's 4×80×80 input, or ``channel_axis=True`` for one frame as an image
+    with a channel axis, ``(1, 80, 80)``.
 
     ``obs_mode="state"``: ``Box(float32, (13,))``:
 
@@ -198,7 +199,8 @@ class CellRotationEnv(gym.Env):
     (:data:`cellsim.task.FIELD_OF_VIEW_UM`). ``reset(options=...)`` sets any of these:
     ``params`` ({field: value}), ``polar_angle_deg``, ``pipette_tip_um`` ((x, y)),
     ``major_axis_angle_deg``, ``scene`` (a scene file from ``cellsim calibrate detect``; explicit
-    options override it).
+    options override it). A start whose injection pipette overlaps the cell or the holding
+    pipette raises :class:`ValueError`.
 
     ## Episode End
     Terminated on success (polar body within 5° of three o'clock) or when the tip leaves the field
@@ -209,11 +211,15 @@ class CellRotationEnv(gym.Env):
 
     ## Arguments
     ``gymnasium.make("CellRotation-v0", obs_mode="pixels", render_mode=None, ranges=None,
-    randomize=True, reward_weights=None, max_episode_steps=500, preset=None, stroke_memory=False)``:
+    randomize=True, reward_weights=None, max_episode_steps=500, preset=None, stroke_memory=False,
+    channel_axis=False)``:
     ``ranges`` a :class:`cellsim.params.ParamRanges` or ``{field: (low, high)}``; ``preset`` a
     species preset name or TOML path (its nominal values and ranges); ``reward_weights`` a
     :class:`cellsim.task.RewardWeights` or a dict of its fields; ``stroke_memory`` the four
-    memory fields of the state vector (``obs_mode="state"`` only). ``gymnasium.make`` keeps a
+    memory fields of the state vector (``obs_mode="state"`` only); ``channel_axis`` a leading
+    channel axis on the frame, ``Box(0, 255, (1, 80, 80), uint8)`` (``obs_mode="pixels"``
+    only), the image layout of CNN policies such as Stable-Baselines3's ``CnnPolicy`` (a stack
+    of frames, ``cellsim.make_env(stack=4)``, is already (4, 80, 80)). ``gymnasium.make`` keeps a
     ``max_episode_steps`` argument for its own ``TimeLimit`` wrapper and does not pass it on, so
     it can shorten the episodes but not lengthen them past the env's 500: set a longer limit with
     ``cellsim.make_env(max_episode_steps=...)`` or ``CellRotationEnv(max_episode_steps=...)``.
@@ -234,11 +240,14 @@ class CellRotationEnv(gym.Env):
         max_episode_steps: int = MAX_EPISODE_STEPS,
         preset: str | Path | None = None,
         stroke_memory: bool = False,
+        channel_axis: bool = False,
     ) -> None:
         if obs_mode not in ("pixels", "state"):
             raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
         if stroke_memory and obs_mode != "state":
             raise ValueError("stroke_memory = True needs obs_mode = 'state'")
+        if channel_axis and obs_mode != "pixels":
+            raise ValueError("channel_axis = True needs obs_mode = 'pixels'")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode = {render_mode!r}: expected one of {self.metadata['render_modes']}"
@@ -254,6 +263,7 @@ class CellRotationEnv(gym.Env):
             reward_weights = RewardWeights(**dict(reward_weights))
         self.obs_mode = obs_mode
         self.stroke_memory = bool(stroke_memory)
+        self.channel_axis = bool(channel_axis)
         self._memory = [0.0] * len(MEMORY_FIELDS)
         self.render_mode = render_mode
         self.task = CellRotationTask(
@@ -264,8 +274,9 @@ class CellRotationEnv(gym.Env):
         )
         self.action_space = spaces.Discrete(len(ACTION_DELTAS_UM))
         if obs_mode == "pixels":
+            shape = (FRAME_SIZE_PX, FRAME_SIZE_PX)
             self.observation_space = spaces.Box(
-                0, 255, shape=(FRAME_SIZE_PX, FRAME_SIZE_PX), dtype=np.uint8
+                0, 255, shape=(1, *shape) if self.channel_axis else shape, dtype=np.uint8
             )
         else:
             fields = STATE_FIELDS + (MEMORY_FIELDS if self.stroke_memory else ())
@@ -298,8 +309,17 @@ class CellRotationEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
-        kwargs = self._parse_options(options or {})
-        world = self.task.reset(self.np_random, **kwargs)
+        options = options or {}
+        kwargs = self._parse_options(options)
+        try:
+            world = self.task.reset(self.np_random, **kwargs)
+        except StartOverlapError as exc:
+            if "pipette_tip_um" in options or "scene" not in options:
+                raise
+            raise StartOverlapError(
+                f"reset option scene {str(options['scene'])!r}: {exc}, or set the scene's"
+                " pipette_tip_um to null (the env then draws a start)"
+            ) from None
         self._last = None
         self._memory = [0.0] * len(MEMORY_FIELDS)
         self._last_terms = dict.fromkeys(
@@ -394,7 +414,8 @@ class CellRotationEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         if self.obs_mode == "pixels":
-            return self._frames.abstract_frame(self.world)
+            frame = self._frames.abstract_frame(self.world)
+            return frame[np.newaxis] if self.channel_axis else frame
         return self.state_vector()
 
     def state_vector(self) -> np.ndarray:
@@ -441,8 +462,8 @@ class CellRotationEnv(gym.Env):
             self._view = FrameRenderer(RENDER_SIZE_PX)
         m = self._last
         overlay = {
-            "F_I [uN]": (m.force_n * 1e6) if m else 0.0,
-            "d [um]": (m.indentation_um if m and m.in_contact else 0.0),
+            "F_I [µN]": (m.force_n * 1e6) if m else 0.0,
+            "d [µm]": (m.indentation_um if m and m.in_contact else 0.0),
             "polar [deg]": math.degrees(self.world.polar_angle_rad),
             "step": float(self.task.steps),
         }

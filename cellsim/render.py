@@ -24,7 +24,7 @@ import numpy as np
 from cellsim.task import FIELD_OF_VIEW_UM
 from cellsim.world import World
 
-__all__ = ["FRAME_SIZE_PX", "GREY_LEVELS", "UM_PER_PX", "FrameRenderer"]
+__all__ = ["FRAME_SIZE_PX", "GREY_LEVELS", "UM_PER_PX", "FrameRenderer", "caption", "put_text"]
 
 FRAME_SIZE_PX = 80
 """Side of the agent's square abstract frame [px] (the paper's 80×80)."""
@@ -281,14 +281,74 @@ class FrameRenderer:
             for k, (name, value) in enumerate(overlay.items()):
                 text = f"{name}: {value}" if isinstance(value, str) else f"{name}: {value:.3g}"
                 org = (int(8 * scale * 2), int((22 + 20 * k) * scale * 2))
-                cv2.putText(
-                    img,
-                    text,
-                    org,
-                    cv2.FONT_HERSHEY_SIMPLEX,
-                    0.5 * scale * 2,
-                    _COLOURS["text"],
-                    1,
-                    cv2.LINE_AA,
-                )
+                put_text(img, text, org, scale, _COLOURS["text"])
         return img
+
+
+def put_text(
+    img: np.ndarray,
+    text: str,
+    org: tuple[int, int],
+    scale: float,
+    colour: tuple[int, int, int],
+) -> int:
+    """Draw one line of text with OpenCV's Hershey font, µ included.
+
+    The Hershey fonts have no µ; it is drawn as a "u" whose left stem runs down below the
+    baseline, the way the Greek letter is written.
+
+    Parameters
+    ----------
+    img : ndarray, shape (H, W, 3), uint8
+        The image, drawn on in place.
+    text : str
+        The line (ASCII and µ).
+    org : tuple of int
+        Left end of its baseline [px].
+    scale : float
+        Size relative to a 800 px view (the font is 1.0 × ``scale`` high).
+    colour : tuple of int
+        RGB.
+
+    Returns
+    -------
+    int
+        The x just right of the text [px].
+    """
+    font, size = cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale * 2
+    x, y = org
+    for k, part in enumerate(text.split("µ")):
+        if k:  # a µ before this part
+            (w, h), _ = cv2.getTextSize("u", font, size, 1)
+            cv2.putText(img, "u", (x, y), font, size, colour, 1, cv2.LINE_AA)
+            stem = x + max(1, round(0.1 * w))
+            cv2.line(img, (stem, y - h // 2), (stem, y + round(0.35 * h)), colour, 1, cv2.LINE_AA)
+            x += w
+        if part:
+            cv2.putText(img, part, (x, y), font, size, colour, 1, cv2.LINE_AA)
+            x += cv2.getTextSize(part, font, size, 1)[0][0]
+    return x
+
+
+def caption(frame: np.ndarray, text: str) -> np.ndarray:
+    """A copy of a colour view with ``text`` on a dark band along its bottom edge.
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3), uint8
+        A frame of :meth:`FrameRenderer.rgb_frame`.
+    text : str
+        One line, e.g. an episode's outcome and return.
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3), uint8
+    """
+    out = frame.copy()
+    scale = out.shape[1] / 800.0
+    band = max(12, round(44 * scale))
+    out[-band:] = (out[-band:] * 0.25).astype(np.uint8)
+    put_text(
+        out, text, (round(16 * scale), out.shape[0] - round(14 * scale)), scale, (255, 255, 255)
+    )
+    return out

@@ -31,22 +31,47 @@ pipette's contact point over this move, when F_I ≥ F_I.min, and not at all oth
 collision itself is not resolved by pymunk's solver (``process_collision = False``): the cell
 deforms (the pipette indents it) instead of being pushed away.
 
+Ctrl-C
+------
+pymunk calls this module's Python code (the collision handler, the shape queries) through cffi
+callbacks, and cffi prints and drops an exception raised in one ("Exception ignored from cffi
+callback"), so a ``KeyboardInterrupt`` that lands there would be lost, or worse, a query would
+silently miss a hit. When SIGINT interrupts the main thread inside one of pymunk's callbacks,
+the world's SIGINT handler therefore only notes it, and :meth:`World.move` raises
+``KeyboardInterrupt`` once the move is complete. The handler is installed when a world is built
+in the main thread and SIGINT still has Python's default handler; anywhere else it behaves
+exactly like that default. (A Ctrl-C noted in a callback of a bare ``world.space.step()`` is
+raised by the next move.)
+
 A move that would make the injection pipette overlap the holding pipette is refused: the pipette
-stays where it was and the result says ``blocked``.
+stays where it was and the result says ``blocked``. A world cannot start with the injection
+pipette overlapping either the holding pipette or the cell (its zona's outer edge, the polygon
+the contacts are read on): the first move would otherwise report an indentation, and a turn,
+that no approach produced.
 """
 
 from __future__ import annotations
 
 import math
+import signal
+import threading
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import pymunk
+import pymunk._callbacks
 
 from cellsim import mechanics
 from cellsim.params import PipetteParams, SimParams
 
-__all__ = ["ELLIPSE_VERTICES", "MoveResult", "World", "WorldState", "injection_pipette_outline_um"]
+__all__ = [
+    "ELLIPSE_VERTICES",
+    "MoveResult",
+    "StartOverlapError",
+    "World",
+    "WorldState",
+    "injection_pipette_outline_um",
+]
 
 ELLIPSE_VERTICES = 64
 """Vertices of the polygon that approximates the cell ellipse (area within 0.2 %)."""
@@ -66,6 +91,49 @@ UM_TO_M = 1e-6
 
 _CAT_CELL, _CAT_POLAR, _CAT_HOLDING, _CAT_PIPETTE = 1, 2, 4, 8
 _TYPE_CELL, _TYPE_HOLDING, _TYPE_PIPETTE = 1, 2, 3
+
+
+class StartOverlapError(ValueError):
+    """A world would start with the injection pipette inside the cell or the holding pipette."""
+
+
+class _InterruptGuard:
+    """Defers SIGINT that lands in a pymunk callback (see "Ctrl-C" in the module docstring)."""
+
+    def __init__(self) -> None:
+        self.pending = False
+
+    def handle(self, signum: int, frame: Any) -> None:
+        """The SIGINT handler: note the interrupt inside a pymunk callback, raise it elsewhere.
+
+        ``frame`` is the main thread's frame that the signal interrupted; a frame of pymunk's
+        callback module below it means that cffi would drop the exception.
+        """
+        f = frame
+        while f is not None:
+            if f.f_code.co_filename == _PYMUNK_CALLBACKS:
+                self.pending = True
+                return
+            f = f.f_back
+        signal.default_int_handler(signum, frame)
+
+    def raise_pending(self) -> None:
+        """Raise the ``KeyboardInterrupt`` noted inside a callback, if any."""
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+    def install(self) -> None:
+        """Replace Python's default SIGINT handler by :meth:`handle` (main thread only)."""
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, self.handle)
+
+
+_PYMUNK_CALLBACKS = pymunk._callbacks.__file__
+"""The module whose functions cffi calls back from pymunk's C code."""
+_GUARD = _InterruptGuard()
 
 
 def injection_pipette_outline_um(
@@ -166,7 +234,8 @@ class World:
     polar_angle_rad : float
         Initial direction of the polar body from the cell centre [rad].
     tip_um : tuple of float
-        Initial pipette tip position (x, y) [µm]. It must not overlap the holding pipette.
+        Initial pipette tip position (x, y) [µm]. The pipette must overlap neither the holding
+        pipette nor the cell (a :class:`StartOverlapError`, a ``ValueError``, says which).
     major_axis_angle_rad : float, default 0
         Initial direction of the cell's major axis [rad].
 
@@ -203,13 +272,23 @@ class World:
                 moves=0,
             )
         )
-        if self._overlaps_holding():
-            raise ValueError(
+        inside_holding = self._overlaps_holding()
+        depth = self._cell_overlap_um()
+        if _GUARD.pending:
+            _GUARD.raise_pending()
+        if inside_holding:
+            raise StartOverlapError(
                 f"World tip_um = {tip_um!r} puts the pipette inside the holding pipette"
+            )
+        if depth > 0.0:
+            raise StartOverlapError(
+                f"World tip_um = {tip_um!r} puts the pipette inside the cell ({depth:.2g} µm into"
+                " the zona); start it clear of the cell"
             )
 
     # ------------------------------------------------------------------ construction
     def _build(self, state: WorldState) -> None:
+        _GUARD.install()
         self._params = p = state.params
         self._moves = state.moves
         self._polar_offset_rad = state.polar_offset_rad
@@ -436,6 +515,20 @@ class World:
             q.shape is self._holding_shape for q in self._space.shape_query(self._pipette_shape)
         )
 
+    def _cell_overlap_um(self) -> float:
+        """How deep the injection pipette's outline is inside the cell polygon [µm] (0: clear).
+
+        The cell polygon is the zona's outer edge, the surface the pipette indents; touching it
+        is not an overlap.
+        """
+        self._space.reindex_shapes_for_body(self._pipette_body)
+        depth = 0.0
+        for q in self._space.shape_query(self._pipette_shape):
+            if q.shape is self._cell_shape:
+                for point in q.contact_point_set.points:
+                    depth = max(depth, -point.distance)
+        return depth
+
     def _on_cell_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         """Collision callback: measure the indentation and apply Eq. 1-4."""
         try:
@@ -495,6 +588,8 @@ class World:
         """
         old = self._tip_um
         new = (old[0] + float(dx_um), old[1] + float(dy_um))
+        self._contact = None
+        self._callback_error = None
         self._pipette_body.position = new
         blocked = self._overlaps_holding()
         if blocked:
@@ -503,8 +598,6 @@ class World:
             new = old
         self._tip_um = new
         self._last_move_um = (new[0] - old[0], new[1] - old[1])
-        self._contact = None
-        self._callback_error = None
         self._space.step(STEP_DT_S)
         if self._callback_error is not None:
             raise self._callback_error
@@ -513,7 +606,7 @@ class World:
         polar = self.polar_angle_rad
         contact = self._contact
         if contact is None:
-            return MoveResult(
+            result = MoveResult(
                 tip_um=new,
                 blocked=blocked,
                 in_contact=False,
@@ -527,9 +620,13 @@ class World:
                 rotation_rad=0.0,
                 polar_angle_rad=polar,
             )
-        return MoveResult(
-            tip_um=new, blocked=blocked, in_contact=True, polar_angle_rad=polar, **contact
-        )
+        else:
+            result = MoveResult(
+                tip_um=new, blocked=blocked, in_contact=True, polar_angle_rad=polar, **contact
+            )
+        if _GUARD.pending:  # a Ctrl-C in a callback of this move, raised now that it is complete
+            _GUARD.raise_pending()
+        return result
 
 
 def _ignore_collision(arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:

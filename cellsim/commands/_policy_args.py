@@ -1,4 +1,4 @@
-"""Arguments shared by ``cellsim evaluate`` and ``cellsim demos`` (stdlib only at import)."""
+"""Arguments shared by ``cellsim evaluate``, ``demos``, ``record``, ``sweep`` (stdlib at import)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ POLICY_HELP = (
     "expert (scripted, reads the true state and mechanics), probing-expert (the expert "
     "without the mechanics: finds each cell's threshold by pressing deeper until it turns), "
     "noisy-expert (the probing expert with human-like imperfections), naive (push hard and slide), "
-    "random, or a trained DQN checkpoint PATH.pt"
+    "random, a trained DQN checkpoint PATH.pt, or a `cellsim train` run directory RUN_DIR"
+    " (its RUN_DIR/best.pt)"
 )
 
 

@@ -25,6 +25,15 @@ examples:
   cellsim calibrate simulate-log --seed 0 --out log.json
   cellsim calibrate fit log.json --json"""
 
+FIT_FREE_PARAMETERS = (
+    "youngs_modulus_pa",
+    "holding_pressure_pa",
+    "mu_holding",
+    "half_apex_deg",
+    "holding_inner_radius_um",
+)
+"""``calibrate fit --free`` choices, the default first (:data:`calibration.fit.FREE_PARAMETERS`)."""
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``calibrate`` sub-command and its sub-commands."""
@@ -183,14 +192,13 @@ def _register_fit(sub: argparse._SubParsersAction) -> None:
     f.add_argument("log", metavar="LOG", help="manipulation log (.json, or .csv with --scene)")
     f.add_argument("--scene", default=None, help="scene file with the cell geometry (CSV logs)")
     f.add_argument(
-        "--free", default="youngs_modulus_pa",
-        choices=("youngs_modulus_pa", "holding_pressure_pa", "mu_holding", "half_apex_deg",
-                 "holding_inner_radius_um"),
-        help="parameter to solve for (default: youngs_modulus_pa)",
+        "--free", default=None, choices=FIT_FREE_PARAMETERS,
+        help="parameter to solve for; it cannot also be fixed (default: youngs_modulus_pa)",
     )  # fmt: skip
     f.add_argument(
         "--fix", action="append", default=[], metavar="NAME=VALUE",
-        help="a measured parameter value (repeatable), e.g. --fix holding_pressure_pa=4200",
+        help="a measured parameter value (repeatable), e.g. --fix holding_pressure_pa=4200;"
+        " fixing youngs_modulus_pa needs another --free",
     )  # fmt: skip
     f.add_argument(
         "--angle-tol-deg", type=float, default=0.05,
@@ -212,16 +220,42 @@ def _progress(args: argparse.Namespace) -> bool:
 
 
 def _pairs(items: list[str], flag: str) -> dict[str, float]:
+    """Parse repeated ``NAME=VALUE`` parameter flags; each checked against :class:`SimParams`."""
+    from cellsim.params import SimParams
+
     out: dict[str, float] = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep:
             raise ValueError(f"{flag} {item!r}: expected NAME=VALUE")
         try:
-            out[name.strip()] = float(value)
+            number = float(value)
         except ValueError:
             raise ValueError(f"{flag} {item!r}: {value!r} is not a number") from None
+        out[name.strip()] = number
+    try:
+        SimParams().replace(**out)  # names and ranges, as the fit will use them
+    except ValueError as exc:
+        raise ValueError(f"{flag}: {exc}") from None
     return out
+
+
+def _fit_free_parameter(free: str | None, fixed: dict[str, float]) -> str:
+    """The parameter ``calibrate fit`` solves for: ``--free``, or the default unless fixed."""
+    if free is None:
+        free = FIT_FREE_PARAMETERS[0]
+        if free in fixed:
+            others = ", ".join(FIT_FREE_PARAMETERS[1:])
+            raise ValueError(
+                f"--fix {free}={fixed[free]:g}: {free} is the parameter the fit solves for by"
+                f" default; keep it fixed and choose the one to solve for with --free ({others})"
+            )
+    elif free in fixed:
+        raise ValueError(
+            f"--fix {free}={fixed[free]:g} and --free {free} contradict each other: a parameter"
+            " is either measured (--fix) or solved for (--free)"
+        )
+    return free
 
 
 def _write_png(path: Path, arr: Any) -> None:
@@ -349,7 +383,6 @@ def _summary(name: str, det: Any) -> str:
 def _write_outputs(src: Path, img: Any, det: Any, args: argparse.Namespace) -> dict[str, str]:
     if args.out is None:
         return {}
-    from calibration.abstract import abstract_frame
     from calibration.detect import DetectionError
     from calibration.pipeline import draw_overlay, scene_from_detection
     from cellsim.fileio import atomic_write_text
@@ -375,10 +408,38 @@ def _write_outputs(src: Path, img: Any, det: Any, args: argparse.Namespace) -> d
     save_scene(scene, out / f"{stem}_scene.json")
     written["scene"] = str(out / f"{stem}_scene.json")
     try:
-        png(f"{stem}_abstract.png", abstract_frame(scene))
+        png(f"{stem}_abstract.png", _abstract_of(scene))
     except ValueError as exc:  # e.g. the detected tip overlaps the holding pipette
         written["abstract_error"] = str(exc)
     return written
+
+
+def _abstract_of(scene: Any) -> Any:
+    """The abstract frame of a detected scene, also one whose needle is inside the cell.
+
+    An episode cannot start from a needle in the cell (an injection micrograph), but the frame
+    is a picture of the detection: it is drawn as detected.
+    """
+    import math
+
+    from calibration.abstract import abstract_frame
+    from cellsim.render import FrameRenderer
+    from cellsim.world import StartOverlapError, World, WorldState
+
+    try:
+        return abstract_frame(scene)
+    except StartOverlapError as exc:
+        if "inside the cell" not in str(exc):
+            raise
+    theta = math.radians(scene.major_axis_angle_deg)
+    state = WorldState(
+        params=scene.sim_params(None),
+        tip_um=scene.pipette_tip_um,
+        cell_angle_rad=theta,
+        polar_offset_rad=math.radians(scene.polar_angle_deg) - theta,
+        moves=0,
+    )
+    return FrameRenderer().abstract_frame(World.from_state(state))
 
 
 def _detect_folder(files: list[Path], args: argparse.Namespace) -> int:
@@ -496,17 +557,18 @@ def run_fit(args: argparse.Namespace) -> int:
     from cellsim.params import SimParams
     from cellsim.scene import load_scene
 
+    fixed = _pairs(args.fix, "--fix")
+    free = _fit_free_parameter(args.free, fixed)
     scene = load_scene(args.scene) if args.scene else None
     log = load_log(args.log, scene)
     res = fit_log(
-        log, fixed=_pairs(args.fix, "--fix"), free=args.free,
-        angle_tol_deg=args.angle_tol_deg, seed=args.seed,
+        log, fixed=fixed, free=free, angle_tol_deg=args.angle_tol_deg, seed=args.seed
     )  # fmt: skip
     out = res.to_dict()
     if log.truth:
         truth = SimParams().replace(**{k: v for k, v in log.truth.items()})
         out["truth_threshold_um2"] = identifiable_combination(truth)
-        out[f"truth_{args.free}"] = float(log.truth.get(args.free, float("nan")))
+        out[f"truth_{free}"] = float(log.truth.get(free, float("nan")))
     if args.json:
         print(json.dumps(out, indent=2))
         return 0

@@ -89,10 +89,11 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     from agents.evaluate import evaluate
-    from agents.policies import make_policy
+    from agents.policies import make_policy, resolve_policy_spec
     from cellsim.errors import CellsimError
 
     common.check_counts(args)
+    args.policy = resolve_policy_spec(args.policy)  # a run directory: its best.pt
     if not 0.0 <= args.min_start_deg < 180.0:
         raise CellsimError(f"--min-start-deg {args.min_start_deg}: must be in [0, 180) degrees")
     options = common.policy_options(args)

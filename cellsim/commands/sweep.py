@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cellsim.commands._policy_args import POLICY_HELP
+
 __all__ = ["register", "run", "run_plot"]
 
 _DESCRIPTION = """\
@@ -50,7 +52,16 @@ def register(subparsers: Any) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    what = p.add_argument_group("what to vary")
+    _add_what_to_vary(p.add_argument_group("what to vary"))
+    _add_what_to_compute(p.add_argument_group("what to compute"))
+    _add_where_to_run(p.add_argument_group("where to run"))
+    _add_output(p.add_argument_group("output"))
+    p.set_defaults(func=run)
+    _register_plot(p.add_subparsers(dest="sweep_action", metavar="{plot}", title="plot a sweep"))
+
+
+def _add_what_to_vary(what: Any) -> None:
+    """``--param``, ``--preset``, ``--sample``, ``--n``, ``--nominal-others``."""
     what.add_argument(
         "--param",
         action="append",
@@ -82,7 +93,10 @@ def register(subparsers: Any) -> None:
         help="keep the parameters not swept at the preset's nominal values instead of drawing"
         " them from its ranges at every episode",
     )
-    how = p.add_argument_group("what to compute")
+
+
+def _add_what_to_compute(how: Any) -> None:
+    """``--metric``, ``--policy``, ``--episodes``, ``--angles-deg``, ``--seed``."""
     how.add_argument(
         "--metric",
         choices=("evaluate", "threshold"),
@@ -94,8 +108,8 @@ def register(subparsers: Any) -> None:
     how.add_argument(
         "--policy",
         default=None,
-        metavar="expert|noisy-expert|random|PATH.pt",
-        help="policy to evaluate: a scripted one or a trained DQN checkpoint (default: expert)",
+        metavar="P",
+        help=f"policy to evaluate: {POLICY_HELP} (default: expert)",
     )
     how.add_argument(
         "--episodes", type=int, default=None, metavar="E", help="episodes per cell (default: 20)"
@@ -113,7 +127,10 @@ def register(subparsers: Any) -> None:
         default=0,
         help="seed of the design and of every cell's episodes (default: 0)",
     )
-    run_on = p.add_argument_group("where to run")
+
+
+def _add_where_to_run(run_on: Any) -> None:
+    """``--backend``, ``--workers``, ``--address``, ``--cpus-per-task``, ``--max-retries``."""
     run_on.add_argument(
         "--backend",
         choices=("local", "ray"),
@@ -145,7 +162,10 @@ def register(subparsers: Any) -> None:
         default=3,
         help="ray: retries of a cell whose worker or node died (default 3)",
     )
-    out = p.add_argument_group("output")
+
+
+def _add_output(out: Any) -> None:
+    """``--out``, ``--quiet``, ``--json``."""
     out.add_argument(
         "--out",
         default=None,
@@ -155,15 +175,18 @@ def register(subparsers: Any) -> None:
     )
     out.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
     out.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.set_defaults(func=run)
 
-    sub = p.add_subparsers(dest="sweep_action", metavar="{plot}", title="plot a sweep")
+
+def _register_plot(sub: Any) -> None:
+    """Add ``sweep plot``."""
     pl = sub.add_parser(
         "plot",
         help="draw a metric of a sweep table: a line over one parameter, a heatmap over two",
         description="Draw one metric of a sweep table over one parameter (line plot) or two"
         " (heatmap; a random/lhs design as a coloured scatter). Rows that differ only in other"
-        " swept parameters are averaged. Infinite values (self-locking contacts) are grey.",
+        " swept parameters are averaged. Infinite values (self-locking contacts) are grey;"
+        " a heatmap's colour scale ignores far outliers, which are drawn red (above) or orange"
+        " (below).",
     )
     pl.add_argument("file", metavar="FILE", help="a table written by cellsim sweep")
     pl.add_argument(
@@ -190,10 +213,11 @@ def register(subparsers: Any) -> None:
 
 def _policy(args: argparse.Namespace) -> tuple[str, bytes | None]:
     """Policy label and checkpoint bytes; loads the policy once here to fail before running."""
+    from agents.policies import resolve_policy_spec
     from cellsim.errors import CellsimError
     from cellsim.sweep.cells import checkpoint_label, load_policy
 
-    spec = args.policy or "expert"
+    spec = resolve_policy_spec(args.policy or "expert")  # a run directory: its best.pt
     path = Path(spec)
     if path.suffix == ".pt" or path.exists():
         if not path.is_file():

@@ -7,7 +7,9 @@ axes' values are averaged over the other swept fields and, when the contact angl
 plotted, reduced to the easiest contact angle (the smallest value); the title says so. A full
 grid is drawn as a heatmap of cells; a random or LHS design as a scatter coloured by the metric.
 Infinite values (self-locking contacts, where no indentation rotates the cell) are drawn grey
-and labelled.
+and labelled. A heatmap's colour scale ignores far outliers (:func:`colour_range`), which are
+drawn in the over/under colours; a success-rate line keeps its Wilson 95 % band
+(:func:`success_band`). Notes and legends sit outside the plotted area.
 """
 
 from __future__ import annotations
@@ -24,7 +26,16 @@ from cellsim.errors import CellsimError, require
 from cellsim.fileio import atomic_path
 from cellsim.sweep.store import read_table
 
-__all__ = ["LABELS", "axes_of", "metrics_of", "plot_sweep", "plot_values"]
+__all__ = [
+    "LABELS",
+    "axes_of",
+    "colour_range",
+    "metrics_of",
+    "plot_sweep",
+    "plot_values",
+    "success_band",
+    "sweep_figure",
+]
 
 LABELS: dict[str, str] = {
     "youngs_modulus_pa": "Young's modulus E [Pa]",
@@ -127,6 +138,31 @@ def plot_sweep(
     names, rows = read_table(path)
     if not rows:
         raise CellsimError(f"{str(path)!r} has no rows to plot")
+    x, y = _plotted_axes(names, rows, metric, x, y, line)
+    out_path = (
+        Path(out) if out is not None else Path(path).with_name(f"{Path(path).stem}_{metric}.png")
+    )
+    fig = sweep_figure(names, rows, metric, x, y)
+    fmt = out_path.suffix.lstrip(".").lower() or "png"
+    try:
+        with atomic_path(out_path) as tmp:
+            fig.savefig(tmp, format=fmt)
+    except ValueError as exc:  # unknown image format
+        raise CellsimError(f"--out {str(out_path)!r}: {exc}") from None
+    finally:
+        plt.close(fig)
+    return out_path
+
+
+def _plotted_axes(
+    names: Sequence[str],
+    rows: Sequence[dict[str, Any]],
+    metric: str,
+    x: str | None,
+    y: str | None,
+    line: bool,
+) -> tuple[str, str | None]:
+    """Check ``metric``, ``x`` and ``y`` against the table and fill in the default axes."""
     axes = axes_of(names)
     metrics = metrics_of(names, rows)
     if metric not in metrics:
@@ -140,19 +176,42 @@ def plot_sweep(
         y = next(a for a in axes if a != x)
     if x == y:
         raise CellsimError(f"--x and --y are both {x!r}")
-    out_path = (
-        Path(out) if out is not None else Path(path).with_name(f"{Path(path).stem}_{metric}.png")
-    )
+    return x, y
+
+
+def sweep_figure(
+    names: Sequence[str],
+    rows: Sequence[dict[str, Any]],
+    metric: str,
+    x: str,
+    y: str | None = None,
+) -> Any:
+    """The figure of one metric of a sweep table: a line over ``x``, or a heatmap over (x, y).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The table's columns.
+    rows : sequence of dict
+        Its rows.
+    metric : str
+        Column to draw.
+    x : str
+        Horizontal axis.
+    y : str, optional
+        Vertical axis of a heatmap; None for a line plot.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The caller saves and closes it.
+    """
+    import matplotlib.pyplot as plt
+
     values, notes = plot_values(names, rows, metric, x, y)
-    averaged = any(n.startswith("mean over") for n in notes)
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=120)
     if y is None:
-        ci = None
-        if metric == "success_rate" and not averaged:
-            lo = plot_values(names, rows, "success_ci95_lo", x, None)[0]
-            hi = plot_values(names, rows, "success_ci95_hi", x, None)[0]
-            ci = (list(lo.values()), list(hi.values()))
-        _line(ax, values, metric, x, ci)
+        _line(ax, values, metric, x, success_band(names, rows, metric, x, y=None))
     else:
         _heatmap(fig, ax, values, metric, x, y)
     title = f"{_label(metric)}"
@@ -163,15 +222,56 @@ def plot_sweep(
         title += f"\n({'; '.join(notes)})"
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fmt = out_path.suffix.lstrip(".").lower() or "png"
-    try:
-        with atomic_path(out_path) as tmp:
-            fig.savefig(tmp, format=fmt)
-    except ValueError as exc:  # unknown image format
-        raise CellsimError(f"--out {str(out_path)!r}: {exc}") from None
-    finally:
-        plt.close(fig)
-    return out_path
+    return fig
+
+
+def success_band(
+    names: Sequence[str],
+    rows: Sequence[dict[str, Any]],
+    metric: str,
+    x: str,
+    y: str | None = None,
+) -> tuple[list[float], list[float]] | None:
+    """The Wilson 95 % band of a success-rate line, or None for another metric.
+
+    A point that averages several cells (the other swept parameters) gets the interval of their
+    pooled episodes (successes summed over the cells, as the averaged rate is); a point of one
+    cell, the table's own ``success_ci95_lo``/``_hi``.
+
+    Returns
+    -------
+    tuple of list of float or None
+        (low, high) per plotted point, in the order of :func:`plot_values`.
+    """
+    if metric != "success_rate" or not {"success_ci95_lo", "success_ci95_hi"} <= set(names):
+        return None
+    _, notes = plot_values(names, rows, metric, x, y)
+    if not any(n.startswith("mean over") for n in notes):
+        lo = plot_values(names, rows, "success_ci95_lo", x, y)[0]
+        hi = plot_values(names, rows, "success_ci95_hi", x, y)[0]
+        return list(lo.values()), list(hi.values())
+    if "episodes" not in names:
+        return None
+    pooled: dict[tuple[float, ...], list[int]] = {}
+    keys = [x] if y is None else [x, y]
+    for r in rows:
+        n = int(r["episodes"])
+        acc = pooled.setdefault(tuple(float(r[k]) for k in keys), [0, 0])
+        acc[0] += round(float(r["success_rate"]) * n)
+        acc[1] += n
+    bands = [_wilson(k, n) for k, n in (pooled[key] for key in sorted(pooled))]
+    return [b[0] for b in bands], [b[1] for b in bands]
+
+
+def _wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of ``successes`` in ``n`` (as ``cellsim evaluate`` reports it)."""
+    if n < 1:
+        return (math.nan, math.nan)
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def plot_values(
@@ -263,20 +363,57 @@ def _line(
     ax.set_xlabel(_label(x))
     ax.set_ylabel(_label(metric))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    # below the axes, so that it never covers a point or the band
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
+
+
+def colour_range(values: np.ndarray, metric: str) -> tuple[float, float]:
+    """The colour scale of a heatmap: robust to a few extreme cells.
+
+    Rates keep their full scale [0, 1], so that two figures compare. Otherwise the scale spans
+    the finite values inside Tukey's far-out fences (quartiles ∓ 3 interquartile ranges): one
+    extreme cell does not wash out the others; it takes the over (or under) colour.
+
+    Parameters
+    ----------
+    values : ndarray
+        The plotted values (±∞ and NaN ignored).
+    metric : str
+        The metric's column name.
+
+    Returns
+    -------
+    tuple of float
+        (vmin, vmax).
+    """
+    if metric.endswith("_rate"):
+        return 0.0, 1.0
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return 0.0, 1.0
+    q1, q3 = (float(v) for v in np.percentile(finite, [25, 75]))
+    far = 3.0 * (q3 - q1)
+    inside = finite[(finite >= q1 - far) & (finite <= q3 + far)]
+    lo, hi = float(inside.min()), float(inside.max())
+    if hi <= lo:
+        return float(finite.min()), float(finite.max())
+    return lo, hi
+
+
+_OVER, _UNDER = "tab:red", "tab:orange"
+"""Heatmap colours of the cells above and below the colour scale."""
 
 
 def _heatmap(
     fig: Any, ax: Any, g: dict[tuple[float, ...], float], metric: str, x: str, y: str
 ) -> None:
+    import matplotlib.pyplot as plt
+
     xs = sorted({k[0] for k in g})
     ys = sorted({k[1] for k in g})
     values = np.array(list(g.values()))
-    finite = values[np.isfinite(values)]
-    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    if metric.endswith("_rate"):
-        vmin, vmax = 0.0, 1.0  # rates on their full scale, so two figures compare
-    cmap = matplotlib_cmap(metric)
+    vmin, vmax = colour_range(values, metric)
+    cmap = plt.get_cmap(matplotlib_cmap(metric)).with_extremes(over=_OVER, under=_UNDER)
     if len(g) == len(xs) * len(ys):  # a full grid: one coloured cell per point
         z = np.full((len(ys), len(xs)), np.nan)
         for (kx, ky), v in g.items():
@@ -287,19 +424,7 @@ def _heatmap(
         )
         ax.set_facecolor("0.75")  # masked cells (∞: self-locking) show the grey background
         if len(xs) <= 12 and len(ys) <= 12:  # small grids: print the value in each cell
-            mid = 0.5 * (vmin + vmax)
-            for (kx, ky), v in g.items():
-                if math.isfinite(v):
-                    dark = (v > mid) == (cmap == "viridis_r")
-                    ax.text(
-                        kx,
-                        ky,
-                        f"{v:.3g}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="white" if dark else "black",
-                    )
+            _cell_texts(ax, g, (vmin, vmax), metric)
     else:  # random / LHS design: scattered points
         pts = np.array(list(g.keys()))
         ok = np.isfinite(values)
@@ -308,14 +433,39 @@ def _heatmap(
         )
         if (~ok).any():
             ax.scatter(pts[~ok, 0], pts[~ok, 1], marker="x", color="0.4", s=30)
-    cbar = fig.colorbar(mesh, ax=ax)
+    finite = values[np.isfinite(values)]
+    above, below = bool((finite > vmax).any()), bool((finite < vmin).any())
+    extend = {(True, True): "both", (True, False): "max", (False, True): "min"}
+    cbar = fig.colorbar(mesh, ax=ax, extend=extend.get((above, below), "neither"))
     cbar.set_label(_label(metric))
+    notes = []
     if not np.isfinite(values).all():
-        ax.text(
-            0.01, 0.01, "grey / ×: ∞ (no rotation possible)", transform=ax.transAxes, fontsize=7
-        )
-    ax.set_xlabel(_label(x))
+        notes.append("grey / ×: ∞ (no rotation possible)")
+    if above:
+        notes.append(f"red: above {vmax:.3g}")
+    if below:
+        notes.append(f"orange: below {vmin:.3g}")
+    # the notes go under the axis label, outside the data
+    ax.set_xlabel(_label(x) + (f"\n{'; '.join(notes)}" if notes else ""))
     ax.set_ylabel(_label(y))
+
+
+def _cell_texts(
+    ax: Any, g: dict[tuple[float, ...], float], scale: tuple[float, float], metric: str
+) -> None:
+    """Each grid cell's value (∞ included) in a colour readable on the cell."""
+    vmin, vmax = scale
+    mid = 0.5 * (vmin + vmax)
+    for (kx, ky), v in g.items():
+        if math.isnan(v):
+            continue
+        if not math.isfinite(v) or v > vmax or v < vmin:
+            dark = False  # grey, red or orange cells
+        else:
+            dark = (v > mid) == (matplotlib_cmap(metric) == "viridis_r")
+        text = "∞" if math.isinf(v) else f"{v:.3g}"
+        ax.text(kx, ky, text, ha="center", va="center", fontsize=7,
+                color="white" if dark else "black")  # fmt: skip
 
 
 def matplotlib_cmap(metric: str) -> str:

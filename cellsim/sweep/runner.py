@@ -169,11 +169,40 @@ def run_sweep(
         If a cell's parameters are not physical.
     """
     t0 = time.perf_counter()
+    store, done = _open_store(task, cells, Path(out))
+    todo = [c for c in cells if c.index not in done]
+    backend = backend if backend is not None else LocalBackend(1)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(cells), initial=len(done), unit="cell", desc="sweep", leave=False)
+    ran = _run_cells(task, todo, backend, store, bar, on_cell)
+    rows = store.finish()
+    return SweepResult(
+        path=store.path,
+        columns=store.names,
+        rows=rows,
+        cells_total=len(cells),
+        cells_run=ran,
+        cells_skipped=len(done),
+        elapsed_s=time.perf_counter() - t0,
+    )
+
+
+def _open_store(task: SweepTask, cells: Sequence[Cell], path: Path) -> tuple[SweepStore, set[int]]:
+    """Validate the sweep, open its table for writing and find the cells already done.
+
+    Returns
+    -------
+    store : SweepStore
+        Started: incomplete cells dropped, ready for new rows.
+    done : set of int
+        Indices of the cells the table already holds in full.
+    """
     if not cells:
         raise CellsimError("the sweep has no cells")
     validate_cells(task, cells)
-    backend = backend if backend is not None else LocalBackend(1)
-    path = Path(out)
     if path.is_dir():
         raise CellsimError(f"--out {str(path)!r} is a directory; give a .csv or .parquet file")
     store = SweepStore(path, columns(task))
@@ -183,12 +212,21 @@ def run_sweep(
         store.start()
     except OSError as exc:
         raise CellsimError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
-    todo = [c for c in cells if c.index not in done]
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    return store, done
 
-        bar = tqdm(total=len(cells), initial=len(done), unit="cell", desc="sweep", leave=False)
+
+def _run_cells(
+    task: SweepTask,
+    todo: Sequence[Cell],
+    backend: LocalBackend | RayBackend,
+    store: SweepStore,
+    bar: Any,
+    on_cell: Callable[[Cell, list[dict[str, Any]]], None] | None,
+) -> int:
+    """Run ``todo`` on ``backend``, writing each cell's rows as it finishes; the cells run.
+
+    On any exit (Ctrl-C included) the workers are stopped and the rows written so far flushed.
+    """
     results = backend.run(task, todo)
     ran = 0
     try:
@@ -204,16 +242,7 @@ def run_sweep(
         if bar is not None:
             bar.close()
         store.flush()
-    rows = store.finish()
-    return SweepResult(
-        path=path,
-        columns=store.names,
-        rows=rows,
-        cells_total=len(cells),
-        cells_run=ran,
-        cells_skipped=len(done),
-        elapsed_s=time.perf_counter() - t0,
-    )
+    return ran
 
 
 def summary_table(result: SweepResult, names: Sequence[str], metric: str, limit: int = 40) -> str:

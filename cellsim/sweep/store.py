@@ -41,10 +41,11 @@ _KNOWN_KINDS = {"cell": "int", "seed": "int", "episodes": "int", "policy": "str"
 like a number)."""
 
 
-def _format_of(path: Path) -> str:
+def _format_of(path: Path, what: str = "--out") -> str:
+    """The table format of ``path`` from its suffix; ``what`` names it in the error."""
     fmt = FORMATS.get(path.suffix.lower())
     if fmt is None:
-        raise CellsimError(f"--out {str(path)!r}: the file name must end in .csv or .parquet")
+        raise CellsimError(f"{what} {str(path)!r}: the file name must end in .csv or .parquet")
     return fmt
 
 
@@ -113,7 +114,9 @@ def read_table(path: str | os.PathLike[str]) -> tuple[list[str], list[Row]]:
         If it is not a readable sweep table.
     """
     path = Path(path)
-    fmt = _format_of(path)
+    if path.is_dir():
+        raise CellsimError(f"{str(path)!r} is a directory, not a sweep table")
+    fmt = _format_of(path, "sweep table")
     if not path.is_file():
         raise FileNotFoundError(f"no sweep table at {str(path)!r}")
     if fmt == "parquet":

@@ -234,6 +234,60 @@ def test_simulate_log_and_fit(tmp_path, capsys):
     _one_line_error(rc, err, "expected a JSON object")
 
 
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory):
+    log = tmp_path_factory.mktemp("fit") / "log.json"
+    assert main(["calibrate", "simulate-log", "--seed", "0", "--out", str(log)]) == 0
+    return log
+
+
+@pytest.mark.parametrize(
+    ("extra", "text"),
+    [
+        (
+            ["--fix", "youngs_modulus_pa=9000"],
+            "--fix youngs_modulus_pa=9000: youngs_modulus_pa is the parameter the fit solves for"
+            " by default; keep it fixed and choose the one to solve for with --free",
+        ),
+        (
+            ["--fix", "mu_holding=0.3", "--free", "mu_holding"],
+            "--fix mu_holding=0.3 and --free mu_holding contradict each other",
+        ),
+        (["--fix", "stiffness=3"], "--fix: unknown parameter stiffness; valid names:"),
+        (["--fix", "youngs_modulus_pa=-5", "--free", "mu_holding"], "--fix: youngs_modulus_pa ="),
+        (["--fix", "mu_holding=abc"], "--fix 'mu_holding=abc': 'abc' is not a number"),
+        (
+            ["--fix", "mu_holding=7"],
+            "sliding contacts of the log are inside the self-locking zone |alpha| <= 92.7 deg"
+            " that mu_holding = 7",
+        ),
+    ],
+)
+def test_fit_fixed_parameters_are_honoured_or_refused(sim_log, capsys, extra, text):
+    rc, out, err = _main_err(capsys, "calibrate", "fit", sim_log, *extra)
+    _one_line_error(rc, err, text)
+    assert out == ""
+
+
+def test_fit_a_fixed_youngs_modulus_with_another_free_parameter(sim_log, capsys):
+    assert main(["calibrate", "fit", str(sim_log), "--json"]) == 0
+    default = json.loads(capsys.readouterr().out)
+    argv = ["calibrate", "fit", str(sim_log), "--json", "--fix", "youngs_modulus_pa=9000"]
+    assert main([*argv, "--free", "holding_pressure_pa"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fixed"]["youngs_modulus_pa"] == 9000.0  # used, not overwritten
+    assert out["threshold_um2"] == default["threshold_um2"]  # the events do not depend on E
+    c = default["fixed"]["holding_pressure_pa"] * 9000.0 / default["youngs_modulus_pa"]
+    assert out["holding_pressure_pa"] == pytest.approx(c, rel=1e-6)  # C ∝ P_H / E
+
+
+def test_fit_free_choices_match_the_library():
+    from calibration.fit import FREE_PARAMETERS
+    from cellsim.commands.calibrate import FIT_FREE_PARAMETERS
+
+    assert FIT_FREE_PARAMETERS == FREE_PARAMETERS
+
+
 def test_fit_a_csv_log_with_a_scene(tmp_path, capsys):
     from calibration.fit import identifiable_combination, simulate_log
     from cellsim.params import SimParams
@@ -254,3 +308,19 @@ def test_fit_a_csv_log_with_a_scene(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["threshold_um2"] == pytest.approx(identifiable_combination(p), rel=0.10)
     assert out["holding_pressure_pa"] == pytest.approx(4500.0, rel=0.10)
+
+
+def test_detect_draws_the_abstract_frame_of_a_needle_inside_the_cell(tmp_path, capsys):
+    from calibration.synth import synthesize
+    from cellsim.env import CellRotationEnv
+
+    si = synthesize(np.random.default_rng(3))  # the needle 14 µm into the zona (an injection)
+    image = tmp_path / "injection.png"
+    cv2.imwrite(str(image), si.image)
+    out = tmp_path / "det"
+    scale = str(si.truth["um_per_px"])
+    main(["calibrate", "detect", str(image), "--um-per-px", scale, "--out", str(out)])
+    assert "tip (" in capsys.readouterr().out  # the needle was found
+    assert cv2.imread(str(out / "injection_abstract.png"), 0).shape == (80, 80)
+    with pytest.raises(ValueError, match="puts the pipette inside the cell"):  # not a start
+        CellRotationEnv().reset(seed=0, options={"scene": str(out / "injection_scene.json")})

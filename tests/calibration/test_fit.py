@@ -101,6 +101,39 @@ def test_inverted_bracket_and_missing_events():
         fit_threshold([Event(1.0, False, 1.0, 90.0), Event(2.0, False, 1.0, 90.0)])
 
 
+def test_a_fixed_free_parameter_is_refused(logs):
+    with pytest.raises(ValueError, match="youngs_modulus_pa is both fixed"):
+        fit_log(logs[0], fixed={"youngs_modulus_pa": 9000.0})
+    with pytest.raises(ValueError, match="free parameter: expected one of"):
+        fit_log(logs[0], free="poisson_ratio")
+
+
+def test_fixed_values_are_used(logs):
+    truth = SimParams().replace(**logs[0].truth)
+    res = fit_log(logs[0], base=truth, fixed={"youngs_modulus_pa": 9000.0}, free="mu_holding")
+    assert res.fixed["youngs_modulus_pa"] == 9000.0 and res.free_parameter == "mu_holding"
+
+
+def test_a_log_locked_by_the_friction_says_so(logs):
+    # mu_holding = 7 widens the self-locking zone over every contact of the log
+    n_contacts = int(np.sum(logs[0].indentation_um > 0))
+    with pytest.raises(CellsimError) as info:
+        fit_log(logs[0], fixed={"mu_holding": 7.0})
+    message = str(info.value)
+    assert "inside the self-locking zone" in message and "mu_holding = 7" in message
+    assert "0 contact events" not in message
+    assert n_contacts > 100
+
+
+def test_a_log_without_contact_says_so():
+    p = SimParams()
+    log = simulate_log(p, np.random.default_rng(0), n_pokes=1)
+    away = log.tip_um + np.array([300.0, 0.0])  # every step far to the right of the cell
+    far = ManipulationLog(log.scene, away, log.polar_angle_deg, None, None)
+    with pytest.raises(CellsimError, match=r"none of the log's .* steps slides the pipette"):
+        fit_log(far, base=p)
+
+
 def test_log_files_round_trip_and_errors(logs, tmp_path):
     path = tmp_path / "log.json"
     save_log(logs[0], path)

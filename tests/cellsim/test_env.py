@@ -15,10 +15,12 @@ from cellsim.task import FIELD_OF_VIEW_UM
 
 
 @pytest.mark.parametrize(
-    ("obs_mode", "memory"), [("pixels", False), ("state", False), ("state", True)]
-)
-def test_gymnasium_check_env_without_warnings(obs_mode, memory):
-    env = gym.make("CellRotation-v0", obs_mode=obs_mode, stroke_memory=memory)
+    ("obs_mode", "memory", "channel"),
+    [("pixels", False, False), ("pixels", False, True), ("state", False, False),
+     ("state", True, False)],
+)  # fmt: skip
+def test_gymnasium_check_env_without_warnings(obs_mode, memory, channel):
+    env = gym.make("CellRotation-v0", obs_mode=obs_mode, stroke_memory=memory, channel_axis=channel)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
@@ -57,6 +59,34 @@ def test_edge_margin_counts_the_steps_left_in_the_field_of_view():
         assert not terminated
     _, _, terminated, _, info = env.step(4)  # past the edge
     assert terminated and info["out_of_sight"]
+
+
+def test_a_channel_axis_makes_one_frame_an_image_for_sb3():
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = CellRotationEnv(channel_axis=True)
+    assert env.observation_space.shape == (1, 80, 80)
+    obs, _ = env.reset(seed=0)
+    plain, _ = CellRotationEnv().reset(seed=0)
+    assert obs.shape == (1, 80, 80) and np.array_equal(obs[0], plain)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "unconventional shape" warning
+        sb3_check_env(env, warn=True)
+    with pytest.warns(UserWarning, match="unconventional shape"):  # what it fixes
+        sb3_check_env(CellRotationEnv(), warn=True)
+    model = DQN("CnnPolicy", env, buffer_size=100, learning_starts=20, batch_size=8,
+                seed=0, verbose=0, device="cpu")  # fmt: skip
+    model.learn(total_timesteps=40)
+    assert model.num_timesteps == 40
+
+
+def test_channel_axis_needs_pixels_and_no_stack():
+    with pytest.raises(ValueError, match="channel_axis = True needs obs_mode = 'pixels'"):
+        CellRotationEnv(obs_mode="state", channel_axis=True)
+    with pytest.raises(ValueError, match="the stack is already the channel axis"):
+        cellsim.make_env(stack=4, channel_axis=True)
+    assert cellsim.make_env(stack=1, channel_axis=True).observation_space.shape == (1, 80, 80)
 
 
 @pytest.mark.slow
@@ -162,6 +192,9 @@ def test_randomize_false_uses_nominal_parameters():
         ({"polar_angle_deg": math.nan}, "polar_angle_deg"),
         ({"pipette_tip_um": (500.0, 0.0)}, "outside the field of view"),
         ({"pipette_tip_um": 3.0}, "pipette_tip_um: expected (x, y)"),
+        ({"pipette_tip_um": (0.0, 0.0)}, "puts the pipette inside the cell"),
+        ({"pipette_tip_um": (60.0, 0.0)}, "puts the pipette inside the cell"),
+        ({"pipette_tip_um": (-120.0, 0.0)}, "puts the pipette inside the holding pipette"),
         ({"params": [1, 2]}, "params: expected a mapping"),
     ],
 )
@@ -372,6 +405,47 @@ def test_render_modes_headless():
     human.close()
 
 
+def test_mu_is_drawn_as_mu_not_u():
+    from cellsim.render import put_text
+
+    def lit_rows(text):
+        img = np.zeros((40, 60, 3), np.uint8)
+        end = put_text(img, text, (5, 25), 0.5, (255, 255, 255))
+        return img.max(axis=(1, 2)) > 100, end
+
+    mu, mu_end = lit_rows("µ")
+    u, u_end = lit_rows("u")
+    assert mu_end == u_end  # the same advance: the rest of a line does not move
+    assert mu[27:].any() and not u[27:].any()  # only µ's stem goes below the baseline (y 25)
+
+
+def test_the_colour_view_labels_its_units_in_micrometres(monkeypatch):
+    from cellsim import render
+
+    texts = []
+    monkeypatch.setattr(render, "put_text", lambda img, text, *a: texts.append(text))
+    env = CellRotationEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.render()
+    assert texts[:2] == ["F_I [µN]: 0", "d [µm]: 0"]
+
+
+def test_the_docs_gif_example_is_reproducible(tmp_path, monkeypatch):
+    import re
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[2] / "docs" / "environment.md"
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S)
+    code = next(b for b in blocks if "random.gif" in b)
+    gifs = []
+    for k in range(2):
+        (tmp_path / str(k)).mkdir()
+        monkeypatch.chdir(tmp_path / str(k))
+        exec(compile(code, str(page), "exec"), {"__name__": "docs"})
+        gifs.append((tmp_path / str(k) / "random.gif").read_bytes())
+    assert gifs[0] == gifs[1]
+
+
 def test_env_pickles_mid_episode():
     env = CellRotationEnv()
     env.reset(seed=4)
@@ -407,6 +481,22 @@ def test_reset_from_a_scene_file(tmp_path):
 
     with pytest.raises(CellsimError, match="cannot read scene"):
         env.reset(options={"scene": str(tmp_path / "missing.json")})
+
+
+def test_a_scene_whose_needle_is_in_the_cell_is_refused(tmp_path):
+    from cellsim.scene import Scene, save_scene
+
+    path = tmp_path / "injection.json"  # a micrograph taken during an injection
+    save_scene(Scene(params={}, major_axis_angle_deg=0.0, polar_angle_deg=90.0,
+                     pipette_tip_um=(30.0, -20.0), source={}), path)  # fmt: skip
+    env = CellRotationEnv()
+    with pytest.raises(ValueError) as info:
+        env.reset(seed=0, options={"scene": str(path)})
+    message = str(info.value)
+    assert message.startswith(f"reset option scene {str(path)!r}: ")
+    assert "puts the pipette inside the cell" in message and "pipette_tip_um to null" in message
+    _, info = env.reset(seed=0, options={"scene": str(path), "pipette_tip_um": (150.0, 0.0)})
+    assert info["pipette_tip_um"] == (150.0, 0.0)  # an explicit start overrides the scene's
 
 
 @pytest.mark.parametrize(

@@ -109,13 +109,37 @@ def test_holding_pipette_blocks_the_injection_pipette():
     _, y0, x1, y1 = World(P, 0.0, (150.0, 0.0)).holding_rect_um
     assert x1 == pytest.approx(-P.cell.semi_major_um)  # tangent to the cell
     assert (y0, y1) == (-50.0, 50.0)
-    w = World(P, 0.0, (x1 - 30.0, y1 + 3.0))
-    results = [w.move(0.0, -1.0) for _ in range(6)]
-    assert [r.blocked for r in results] == [False, False, False, True, True, True]
+    # The rod runs over the cell to the right, so it starts above the cell's top and comes down
+    # through the zona (a start on the holding pipette's face would overlap the cell).
+    top = y1 + 14.0
+    assert top > P.cell.semi_minor_um
+    w = World(P, 0.0, (x1 - 30.0, top))
+    results = [w.move(0.0, -1.0) for _ in range(17)]
+    assert [r.blocked for r in results] == [False] * 14 + [True] * 3
     assert w.tip_um == (x1 - 30.0, y1)
     assert w.move(0.0, 1.0).blocked is False  # moving away is allowed
     with pytest.raises(ValueError, match="inside the holding pipette"):
         World(P, 0.0, (x1 - 30.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    "tip",
+    [
+        (0.0, 0.0),  # the tip at the cell centre
+        (P.cell.semi_major_um - 1.0, 0.0),  # the tip 1 µm into the zona at three o'clock
+        (0.0, P.cell.semi_minor_um - 0.5),  # the rod's lower edge just inside the top
+        (-100.0, P.cell.semi_minor_um - 0.5),  # the tip clear, the rod across the cell
+    ],
+)
+def test_a_start_overlapping_the_cell_is_refused(tip):
+    with pytest.raises(ValueError, match="puts the pipette inside the cell"):
+        World(P, 0.0, tip)
+
+
+def test_a_start_touching_or_clear_of_the_cell_is_accepted():
+    a, b = P.cell.semi_major_um, P.cell.semi_minor_um
+    for tip in ((a + 0.01, 0.0), (0.0, b + 0.01), (-100.0, b + 0.5), (150.0, 0.0)):
+        assert World(P, 0.0, tip).move(0.0, 0.0).in_contact is False
 
 
 def test_bad_construction_values():

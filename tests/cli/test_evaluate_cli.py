@@ -101,3 +101,53 @@ def test_help_states_the_observed_guards_default_margin(capsys):
     assert info.value.code == 0
     help_text = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
     assert f"default: {OBSERVED_GUARD_MARGIN_UM:g} for 'observed'" in help_text
+
+
+def _tiny_checkpoint(path):
+    """A small untrained state DQN checkpoint (what `cellsim train` writes as best.pt)."""
+    import torch
+
+    from agents.dqn.checkpoint import save_checkpoint
+    from agents.dqn.config import preset
+    from agents.dqn.networks import make_network
+    from cellsim.env import STATE_FIELDS
+
+    cfg = preset("fast", "state").replace(hidden_sizes=(16, 16), stroke_memory=False)
+    shape = (cfg.stack, len(STATE_FIELDS))
+    torch.manual_seed(0)
+    net = make_network(cfg.network, shape, 5, hidden_sizes=cfg.hidden_sizes)
+    spec = {"obs_mode": "state", "stack": cfg.stack, "obs_shape": list(shape), "n_actions": 5,
+            "env_kwargs": cfg.env_kwargs()}  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(path, {"config": cfg.to_dict(), "env_spec": spec,
+                           "network": net.state_dict(), "counters": {"phase": "done"}})  # fmt: skip
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    run = tmp_path_factory.mktemp("runs") / "state-seed3"
+    _tiny_checkpoint(run / "best.pt")
+    return run
+
+
+def test_a_run_directory_is_its_best_checkpoint_and_reports_keep_the_path(run_dir, capsys):
+    argv = ["evaluate", "--episodes", "1", "--max-steps", "5", "--json"]
+    by_dir = _json(capsys, [*argv, "--policy", str(run_dir)])
+    by_file = _json(capsys, [*argv, "--policy", str(run_dir / "best.pt")])
+    assert by_dir["policy"] == by_file["policy"] == f"dqn:{run_dir / 'best.pt'}"
+    assert by_dir["success_rate"] == by_file["success_rate"]
+
+
+def test_a_directory_without_best_pt_is_one_line(tmp_path, capsys):
+    assert main(["evaluate", "--policy", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"policy {str(tmp_path)!r} is a directory without best.pt" in err
+    assert err.count("\n") == 1
+
+
+def test_record_names_a_negative_seed(tmp_path, capsys):
+    assert main(["record", "--seed", "-5", "--out", str(tmp_path / "x.gif")]) == 2
+    err = capsys.readouterr().err
+    assert "cellsim record: error: --seed -5: must be ≥ 0" in err and err.count("\n") == 1
+    assert not (tmp_path / "x.gif").exists()

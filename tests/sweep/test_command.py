@@ -145,3 +145,21 @@ def test_sweep_plot_draws_heatmap_and_line(capsys, tmp_path):
         capsys, ["plot", str(out), "--x", "poisson_ratio"]
     )
     assert "no sweep table" in _fail(capsys, ["plot", str(tmp_path / "none.csv")])
+
+
+def test_sweep_plot_of_a_foreign_file_names_the_table_not_out(capsys, tmp_path):
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"\x00garbage")
+    line = _fail(capsys, ["plot", str(corrupt)])
+    assert f"sweep table {str(corrupt)!r}: the file name must end in .csv or .parquet" in line
+    assert "--out" not in line
+    assert f"{str(tmp_path)!r} is a directory, not a sweep table" in _fail(
+        capsys, ["plot", str(tmp_path)]
+    )
+
+
+def test_a_run_directory_without_best_pt_is_one_line(capsys, tmp_path):
+    argv = ["--param", "mu_holding=0.04:0.06:3", "--out", str(tmp_path / "t.csv")]
+    run = tmp_path / "run"
+    run.mkdir()
+    assert "is a directory without best.pt" in _fail(capsys, [*argv, "--policy", str(run)])
