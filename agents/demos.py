@@ -659,7 +659,8 @@ def load_demos(path: str | os.PathLike[str]) -> DemoDataset:
     Parameters
     ----------
     path : path-like
-        A ``cellsim-demos/1`` file.
+        A ``cellsim-demos/1`` file, or the folder of a Minari dataset written by
+        ``cellsim demos --format minari`` (read by :func:`agents.minari_io.load_minari`).
 
     Returns
     -------
@@ -672,8 +673,14 @@ def load_demos(path: str | os.PathLike[str]) -> DemoDataset:
     """
     src = Path(path)
     if src.is_dir():
+        if any(src.glob("data/metadata.json")) or any(src.glob("*/*/data/metadata.json")):
+            from agents.minari_io import load_minari
+
+            return load_minari(src)
         hint = f" (did you mean {src / 'demos.npz'}?)" if (src / "demos.npz").is_file() else ""
-        raise CellsimError(f"{src} is a directory, not a demonstrations file{hint}")
+        raise CellsimError(
+            f"{src} is a directory, not a demonstrations file or a Minari dataset{hint}"
+        )
     if not src.is_file():
         raise CellsimError(f"demonstrations file {src} does not exist")
     try:

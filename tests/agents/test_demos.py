@@ -157,7 +157,9 @@ def test_bad_files_give_one_line_errors(small, tmp_path):
 
 
 def test_loading_a_directory_says_it_is_one(tmp_path):
-    with pytest.raises(CellsimError, match=r"is a directory, not a demonstrations file$"):
+    with pytest.raises(
+        CellsimError, match=r"is a directory, not a demonstrations file or a Minari dataset$"
+    ):
         load_demos(tmp_path)
     (tmp_path / "demos.npz").write_bytes(b"")
     with pytest.raises(CellsimError, match=r"did you mean .*demos\.npz\?"):

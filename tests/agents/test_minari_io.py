@@ -73,3 +73,23 @@ def test_unreadable_folders_get_one_line(tmp_path):
         load_minari(tmp_path)
     with pytest.raises(CellsimError, match="not a folder"):
         load_minari(tmp_path / "missing")
+
+
+def test_cli_writes_minari_and_training_reads_it(tmp_path, capsys):
+    import json
+
+    from agents.demos import load_demos
+    from cellsim.cli import main
+
+    out = tmp_path / "expert-minari"
+    argv = ["demos", "--policy", "expert", "--episodes", "2", "--seed", "4", "--quiet"]
+    assert main([*argv, "--format", "minari", "--out", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert info["format"] == "minari" and info["episodes"] == 2
+    back = load_demos(out)  # what cellsim train --demos reads
+    native = record_demos("expert", 2, seed=4)
+    np.testing.assert_array_equal(back.states, native.states)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    assert main([*argv, "--format", "minari", "--out", str(out)]) == 2
+    assert "needs a new folder" in capsys.readouterr().err
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
