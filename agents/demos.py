@@ -683,6 +683,11 @@ def load_demos(path: str | os.PathLike[str]) -> DemoDataset:
         )
     if not src.is_file():
         raise CellsimError(f"demonstrations file {src} does not exist")
+    if not zipfile.is_zipfile(src):  # numpy's own error would advise allow_pickle
+        raise CellsimError(
+            f"{src} is not a demonstrations file (an .npz is a zip archive): record one with"
+            " cellsim demos"
+        )
     try:
         with np.load(src, allow_pickle=False) as data:
             if "format" not in data.files or str(data["format"]) != DEMOS_FORMAT:

@@ -137,7 +137,7 @@ def test_bad_files_give_one_line_errors(small, tmp_path):
         load_demos(tmp_path / "missing.npz")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"\x00garbage")
-    with pytest.raises(CellsimError, match="not a readable"):
+    with pytest.raises(CellsimError, match="not a demonstrations file"):
         load_demos(junk)
     other = tmp_path / "other.npz"
     np.savez(other, x=np.zeros(3))
@@ -164,3 +164,16 @@ def test_loading_a_directory_says_it_is_one(tmp_path):
     (tmp_path / "demos.npz").write_bytes(b"")
     with pytest.raises(CellsimError, match=r"did you mean .*demos\.npz\?"):
         load_demos(tmp_path)
+
+
+def test_a_file_that_is_no_archive_gets_no_pickle_advice(tmp_path):
+    text = tmp_path / "notes.npz"
+    text.write_text("not an archive")
+    good = tmp_path / "good.npz"
+    save_demos(record_demos("expert", 1, seed=3), good)
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    for path in (text, truncated):
+        with pytest.raises(CellsimError, match="is not a demonstrations file") as info:
+            load_demos(path)
+        assert "pickle" not in str(info.value)
