@@ -27,7 +27,7 @@ $(VENV)/.installed-demo: $(VENV)/.installed pyproject.toml
 	touch $@
 
 # The main job: physics sandbox, then expert demonstrations -> two-step DQN training (fast
-# preset) -> evaluation -> Fig. 5/6 -> GIF of the trained agent, all under runs/demo/.
+# recipe) -> evaluation -> Fig. 5/6 -> GIF of the trained agent, all under runs/demo/.
 demo: $(VENV)/.installed-demo
 	$(BIN)/python examples/sandbox_rotate.py --quiet
 	$(BIN)/python examples/train_end_to_end.py --out runs/demo $(DEMO_ARGS)

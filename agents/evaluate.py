@@ -490,33 +490,62 @@ def evaluate(
     else:
         seeds = episode_seeds(seed, episodes)
     bar = _progress_bar(episodes, f"evaluate {name}", progress)
-    results: list[EpisodeMetrics] = []
     try:
         if workers == 1 or episodes == 1:
-            env = make_policy_env(probe, obs_mode, env_wrapper, **env_kwargs)
-            try:
-                for s in seeds:
-                    results.append(run_episode(probe, env, s))
-                    bar.update(1)
-            finally:
-                env.close()
+            results = _play_here(probe, obs_mode, env_wrapper, env_kwargs, seeds, bar)
         else:
             job = policy if isinstance(policy, str) else probe
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                futures = [
-                    pool.submit(
-                        _run_seeds, job, policy_options, obs_mode, env_kwargs, chunk, env_wrapper
-                    )
-                    for chunk in _chunks(seeds, workers * 4)
-                ]
-                for fut in futures:  # in seed order
-                    part = fut.result()
-                    results.extend(part)
-                    bar.update(len(part))
+            results = _play_in_workers(
+                job, policy_options, obs_mode, env_kwargs, seeds, env_wrapper, workers, bar
+            )
     finally:
         bar.close()
     return EvalReport(episodes=results, policy=name, seed=seed)
+
+
+def _play_here(
+    policy: Policy,
+    obs_mode: str | None,
+    env_wrapper: EnvWrapper | None,
+    env_kwargs: Mapping[str, Any],
+    seeds: Sequence[int],
+    bar: Any,
+) -> list[EpisodeMetrics]:
+    """The episodes of ``seeds`` played in this process, in order."""
+    results = []
+    env = make_policy_env(policy, obs_mode, env_wrapper, **env_kwargs)
+    try:
+        for s in seeds:
+            results.append(run_episode(policy, env, s))
+            bar.update(1)
+    finally:
+        env.close()
+    return results
+
+
+def _play_in_workers(
+    job: Any,
+    policy_options: Mapping[str, Any],
+    obs_mode: str | None,
+    env_kwargs: Mapping[str, Any],
+    seeds: Sequence[int],
+    env_wrapper: EnvWrapper | None,
+    workers: int,
+    bar: Any,
+) -> list[EpisodeMetrics]:
+    """The episodes of ``seeds`` played by ``workers`` processes, in seed order."""
+    results: list[EpisodeMetrics] = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [
+            pool.submit(_run_seeds, job, policy_options, obs_mode, env_kwargs, chunk, env_wrapper)
+            for chunk in _chunks(seeds, workers * 4)
+        ]
+        for fut in futures:  # in seed order
+            part = fut.result()
+            results.extend(part)
+            bar.update(len(part))
+    return results
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:

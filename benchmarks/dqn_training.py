@@ -8,10 +8,11 @@ used before it converted them to channels-last (``layout`` column). The anchor i
 random-action steps/s of ``CellRotation-v0`` in the same observation mode; the ratio says how
 many env steps one update costs.
 
-Part 1b — the ``fast`` state preset's own update (its batch of 512 stacked 17-field state
-vectors, advantage learning), with the preset's 256×256 MLP and two narrower ones, on one torch
-thread and on one per physical core (the preset's ``torch_threads = 0``): how many updates the
-10-minute budget buys depends on this CPU's matrix-multiply speed and cores.
+Part 1b — the ``fast`` state recipe's own update (its batch of 512 stacked 17-field state
+vectors, advantage learning), with the recipe's 256×256 MLP and two narrower ones, on one torch
+thread (the default, ``torch_threads = 1``) and on one per physical core (``torch_threads = 0``):
+how long the recipe's ≈ 58,000 updates take depends on this CPU's matrix-multiply speed and
+cores.
 
 Part 1c — choosing one action (one observation through the preset's MLP), with torch and with
 the numpy forward pass acting and greedy evaluations use (``agents.dqn.networks.numpy_forward``).
@@ -22,10 +23,11 @@ batch of 128 stacks of 4×80×80 frames, both cores) with the moments computed p
 per frame, and reading one stack while acting (one thread and both) with both frames' moments
 and with the older frame's kept (``EstimatedObservation``), against the pixel env's own step.
 
-Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` preset
-(``--obs pixels`` or ``state``; pixels with a 200-update step 0) and its split of the wall time
-into step 0, acting, env, estimating, storing, sampling, updating, checkpointing and held-out
-evaluations.
+Part 2 — a short real run of :func:`agents.dqn.train.train` with the ``fast`` recipe
+(``--obs pixels`` or ``state``; 100 step-1 updates, ``--steps`` step-2 env steps, pixels with a
+200-update step 0) and its split of the wall time into step 0, acting, env, estimating, storing,
+sampling, updating, checkpointing (the final checkpoint only, the replay memory included) and
+held-out evaluations.
 
 Run: ``.venv/bin/python benchmarks/dqn_training.py [--obs pixels|state|both] [--steps 3000]``
 """
@@ -301,12 +303,11 @@ def main() -> None:
         print("|---|---|---|---|---|" + "---|" * len(keys))
         for mode in modes:
             cfg = preset("fast", mode).replace(
-                pretrain_updates=100, train_env_steps=args.steps, time_limit_min=0.0,
-                learning_starts=500, random_level_episodes=0,
-                checkpoint_interval=10**6, save_replay=False,
+                pretrain_updates=100, train_env_steps=args.steps, learning_starts=500,
+                random_level_episodes=0, checkpoint_interval=10**6,
             )  # fmt: skip
             if cfg.state_estimator:
-                cfg = cfg.replace(estimator_updates=200, estimator_time_min=0.0)
+                cfg = cfg.replace(estimator_updates=200)
             res = train(cfg, Path(tmp) / f"run-{mode}", demos=demos)
             s = res.summary
             t = s["time_s"]

@@ -14,7 +14,7 @@ Last, the return each policy earns on the reward a DQN is trained on, from the f
 the discount γ and over every episode: Eq. 5 with its force term ``force_weight_scale`` times
 as heavy, ``excess_force_weight_scale`` times Eq. 5's force weight charged on F_I − F_I,min, and
 ``exit_penalty`` more for leaving the field of view (``--gamma``, ``--force-weight-scale`` and
-``--exit-penalty`` default to ``--preset fast --obs state``'s, ``--excess-force-weight-scale`` to
+``--exit-penalty`` default to ``--recipe fast --obs state``'s, ``--excess-force-weight-scale`` to
 20). A trained agent that
 presses deeper than its demonstrator but earns more of this return is doing what it was asked.
 

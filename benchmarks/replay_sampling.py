@@ -71,8 +71,8 @@ def main() -> None:
     batch = sampler.sample(rng)
 
     def update() -> None:
-        terms = dqn_loss(net, target, batch, True, 1.0, cfg.margin_weight, cfg.margin,
-                         cfg.advantage_alpha)  # fmt: skip
+        terms = dqn_loss(net, target, batch, double_dqn=True, margin_weight=cfg.margin_weight,
+                         advantage_alpha=cfg.advantage_alpha)  # fmt: skip
         opt.zero_grad(set_to_none=True)
         terms.total.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)

@@ -5,9 +5,10 @@ The whole pipeline of the paper on this machine, with a GIF of the trained agent
 1. record the fast preset's number of demonstration episodes of the probing expert (1,000 for
    state observations; the paper has 200 episodes of prior knowledge) from an operator who, like
    the agent, does not see the cell's mechanics;
-2. train with the ``fast`` preset: step 1 on the demonstrations alone, step 2 interacting with
-   every batch keeping a share of demonstrations (``--minutes`` of wall-clock in all), keeping
-   the network of the best greedy evaluation as ``best.pt``;
+2. train with the ``fast`` recipe: step 1 on the demonstrations alone, step 2 interacting with
+   every batch keeping a share of demonstrations, for the recipe's fixed budget of updates and
+   env steps (``--minutes`` caps the wall time if given), keeping the network of the best greedy
+   evaluation as ``best.pt``;
 3. evaluate that greedy agent on ``--episodes`` new episodes with randomised mechanics, alone
    and with the field-of-view guard (``cellsim evaluate --field-guard``), next to the two
    experts and the random policy;
@@ -15,7 +16,7 @@ The whole pipeline of the paper on this machine, with a GIF of the trained agent
 5. record one episode of the agent as a GIF (``cellsim record``).
 
 Run: ``.venv/bin/python examples/train_end_to_end.py [--out runs/end_to_end] [--obs state]``
-(about 12 minutes on a 2-core CPU with the defaults). Everything goes into ``--out``.
+(training prints its plan and expected duration first). Everything goes into ``--out``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/end_to_end", help="output directory")
     parser.add_argument("--obs", choices=("state", "pixels"), default="state")
-    parser.add_argument("--minutes", type=float, default=10.0, help="training wall-clock budget")
+    parser.add_argument(
+        "--minutes",
+        type=float,
+        default=None,
+        help="optional cap on the training's wall time (default: none; the budget is counts)",
+    )
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes")
     parser.add_argument(
         "--demo-episodes",
@@ -67,13 +73,11 @@ def main() -> int:
     else:
         print(f"[1/5] reusing {demos}")
 
-    print(f"[2/5] two-step training, fast preset, {args.obs} observations, "
-          f"{args.minutes:g} min", flush=True)  # fmt: skip
-    train_args = ["train", "--preset", "fast", "--obs", args.obs, "--demos", str(demos),
-                  "--out", str(run_dir), "--seed", str(args.seed),
-                  "--set", f"time_limit_min={args.minutes}"]  # fmt: skip
-    if preset("fast", args.obs).state_estimator:  # step 0: the preset's 12 of 60 minutes
-        train_args += ["--set", f"estimator_time_min={args.minutes / 5:g}"]
+    print(f"[2/5] two-step training, fast recipe, {args.obs} observations", flush=True)
+    train_args = ["train", "--recipe", "fast", "--obs", args.obs, "--demos", str(demos),
+                  "--out", str(run_dir), "--seed", str(args.seed)]  # fmt: skip
+    if args.minutes is not None:
+        train_args += ["--minutes", f"{args.minutes:g}"]
     if (run_dir / "model.pt").is_file():
         train_args.append("--resume")  # an earlier invocation was interrupted (or finished)
     code = cellsim(train_args)

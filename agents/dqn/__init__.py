@@ -7,8 +7,13 @@
 * :mod:`agents.dqn.losses` — Huber TD loss with a target network, Double DQN, n-step returns,
   the DQfD large-margin loss;
 * :mod:`agents.dqn.schedules` — the ε annealing;
-* :mod:`agents.dqn.config` — :class:`TrainConfig`, presets ``paper`` and ``fast``, TOML;
-* :mod:`agents.dqn.train` — the two-step training loop (``from agents.dqn.train import train``);
+* :mod:`agents.dqn.config` — :class:`TrainConfig`, recipes ``paper``, ``fast`` and ``gentle``, TOML;
+* :mod:`agents.dqn.train` — the two-step training, CleanRL-style (``from agents.dqn.train import
+  train``), built from :mod:`agents.dqn.agent` (networks, optimiser, act, update),
+  :mod:`agents.dqn.reward` (the training reward), :mod:`agents.dqn.curriculum` (the episodes'
+  scenes), :mod:`agents.dqn.callbacks` (evaluations and ``best.pt``, the ensemble, the force
+  budget, logs, checkpoints, the wall-clock cap), :mod:`agents.dqn.plan` (the plan printed at
+  the start) and :mod:`agents.dqn.demonstrations`;
 * :mod:`agents.dqn.checkpoint` — ``model.pt`` save/load and :func:`load_policy`;
 * :mod:`agents.dqn.estimator` — the ``fast`` pixel preset's state estimator (step 0): a CNN
   fitted to read the state vector from the frames, and the stroke memory kept from its readings.

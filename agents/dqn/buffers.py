@@ -209,6 +209,12 @@ class FrameReplay:
         self.rewards[j] = self.costs[j] = 0.0
         self._open = True
 
+    def reopen(self) -> None:
+        """Continue the episode whose reset frame is the newest slot (a resumed run's)."""
+        if self.size == 0 or not self.first[(self.pos - 1) % self.capacity]:
+            raise RuntimeError("reopen() needs an episode's reset frame in the newest slot")
+        self._open = True
+
     def add(
         self,
         action: int,
@@ -278,31 +284,9 @@ class FrameReplay:
         key = {"pixels": "frames", "state": "states"}.get(obs_mode)
         if key is None:
             raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
-        needed = (key, "actions", "rewards", "terminated", "truncated", "next_frame")
-        if cost_key is not None:
-            needed = (*needed, cost_key)
-        missing = [k for k in (*needed, "episode_start") if k not in data]
-        if missing:
-            raise ValueError(f"demonstrations lack the arrays {', '.join(missing)}")
         cls._check(stack, gamma, n_step)
-        frames = np.asarray(data[key])
+        frames, next_frame, first = _demo_layout(data, key, cost_key)
         n_frames = len(frames)
-        next_frame = np.asarray(data["next_frame"], dtype=np.int64)
-        starts = np.asarray(data["episode_start"], dtype=np.int64)
-        if n_frames < 2 or len(next_frame) == 0:
-            raise ValueError("demonstrations contain no transitions")
-        if next_frame.min() < 1 or next_frame.max() >= n_frames:
-            raise ValueError("demonstrations: next_frame indices outside the frames array")
-        first = np.zeros(n_frames, dtype=bool)
-        if starts.min() < 0 or starts.max() >= n_frames:
-            raise ValueError("demonstrations: episode_start indices outside the frames array")
-        first[starts] = True
-        if first[next_frame].any():
-            raise ValueError("demonstrations: a transition leads into an episode's reset frame")
-        if len(np.unique(next_frame)) != len(next_frame) or len(next_frame) + len(starts) != (
-            n_frames
-        ):
-            raise ValueError("demonstrations: frames and transitions do not match one to one")
         buf = cls.__new__(cls)
         buf.capacity = buf.size = n_frames
         buf.frame_shape = tuple(frames.shape[1:])
@@ -451,6 +435,42 @@ class FrameReplay:
         self.pos = int(state["pos"])  # type: ignore[call-overload]
         self.wrapped = bool(state["wrapped"])
         self._open = False  # a resumed run starts a new episode
+
+
+def _demo_layout(
+    data: Mapping[str, np.ndarray], key: str, cost_key: str | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A demonstrations dataset's frames, each transition's frame and the reset-frame flags.
+
+    Raises
+    ------
+    ValueError
+        If the arrays are missing or inconsistent (one line, naming the problem).
+    """
+    needed = (key, "actions", "rewards", "terminated", "truncated", "next_frame")
+    if cost_key is not None:
+        needed = (*needed, cost_key)
+    missing = [k for k in (*needed, "episode_start") if k not in data]
+    if missing:
+        raise ValueError(f"demonstrations lack the arrays {', '.join(missing)}")
+    frames = np.asarray(data[key])
+    n_frames = len(frames)
+    next_frame = np.asarray(data["next_frame"], dtype=np.int64)
+    starts = np.asarray(data["episode_start"], dtype=np.int64)
+    if n_frames < 2 or len(next_frame) == 0:
+        raise ValueError("demonstrations contain no transitions")
+    if next_frame.min() < 1 or next_frame.max() >= n_frames:
+        raise ValueError("demonstrations: next_frame indices outside the frames array")
+    if starts.min() < 0 or starts.max() >= n_frames:
+        raise ValueError("demonstrations: episode_start indices outside the frames array")
+    first = np.zeros(n_frames, dtype=bool)
+    first[starts] = True
+    if first[next_frame].any():
+        raise ValueError("demonstrations: a transition leads into an episode's reset frame")
+    one_to_one = len(np.unique(next_frame)) == len(next_frame)
+    if not one_to_one or len(next_frame) + len(starts) != n_frames:
+        raise ValueError("demonstrations: frames and transitions do not match one to one")
+    return frames, next_frame, first
 
 
 class MixedSampler:

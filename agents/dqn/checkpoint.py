@@ -11,8 +11,8 @@ key            content
 ``env_spec``   ``obs_mode``, ``stack``, ``obs_shape``, ``n_actions``, ``env_kwargs`` (of
                :func:`cellsim.make_env`), ``env_id``
 ``network``    state dict of the online Q-network
-``policy``     state dict of the Polyak-averaged network (only with ``ema_tau`` > 0); when
-               present it is the checkpoint's policy (:func:`load_policy`)
+``scene``      the seed of the episode just begun (a step 2 checkpoint at an episode's start:
+               ``--resume`` replays it, so the resumed run goes on exactly)
 ``ensemble``   list of state dicts (only in ``best.pt`` with ``ensemble_size`` > 1): the
                snapshot ensemble whose mean Q-values are the checkpoint's policy
 ``estimator``  state dict of the :class:`agents.dqn.estimator.StateEstimator` (only for runs
@@ -157,8 +157,6 @@ def build_network(checkpoint: Mapping[str, Any], key: str = "network") -> nn.Mod
             tuple(spec.get("q_obs_shape", spec["obs_shape"])),
             int(spec["n_actions"]),
             hidden_sizes=tuple(cfg.get("hidden_sizes", (256, 256))),
-            delta_scale=float(cfg.get("state_delta_scale", 0.0)),
-            dueling=bool(cfg.get("dueling", False)),
         )
         net.load_state_dict(checkpoint[key])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
@@ -420,8 +418,8 @@ def load_policy(
     """Load the greedy policy of a DQN checkpoint.
 
     The policy is the checkpoint's snapshot ensemble if it holds one (``best.pt`` of a run
-    with ``ensemble_size`` > 1), else its Polyak-averaged network (``ema_tau`` > 0), else its
-    online network.
+    with ``ensemble_size`` > 1), else its online network (``policy``: the averaged network of
+    checkpoints written by versions that had one).
 
     Parameters
     ----------

@@ -1,25 +1,25 @@
-"""Training configuration of the DQN agent: one frozen dataclass, two presets, TOML and ``--set``.
+"""Training configuration of the DQN agent: one frozen dataclass, three recipes, TOML and ``--set``.
 
-:class:`TrainConfig` holds every hyperparameter of the two-step training; each field's help text
-(``TrainConfig.describe()``, printed by ``cellsim train --help-params``) says what it is, its unit
-and the paper's value. Presets:
+:class:`TrainConfig` holds every hyperparameter of the two-step training; each field declares its
+help text and bounds (``TrainConfig.describe()``, printed by ``cellsim train --help-params``).
+Budgets are counts (updates, env steps, episodes), never time. Recipes (:data:`PRESETS`):
 
 * ``paper``: the paper's settings (Section III) — 4×80×80 pixels, the Fig. 4 network, step 1 =
   1,000,000 updates on the demonstrations, step 2 = 9,000 episodes with 5,000 observation frames,
   ε 0.2 → 0.0001 over 200,000 frames, replay 50,000, batch 64 with 40% demonstrations. The paper
   does not give the learning rate, discount or target-update period; the values here are the
   usual DQN ones and are marked as assumptions.
-* ``fast``: settings tuned to reach the success goals quickest on a 2-core CPU (n-step returns,
-  Double DQN, the DQfD margin loss, a shorter step 1, fewer and — for state observations —
-  larger updates per env step, demonstrations from the probing expert, a decaying learning rate
-  and the best greedy network kept as ``best.pt``; for state observations also 1,000
-  demonstration episodes, half the episodes drawn among the scenes that start far from the
-  target, failed scenes replayed in 30% of the others, advantage-learning targets and the
-  env's stroke memory in the state vector). For pixel observations ``fast`` first fits a state
-  estimator to the demonstrations' frames (step 0, ``state_estimator``) and then trains as the
-  state preset does on its estimates, with a stroke memory kept from them.
+* ``fast``: settings tuned to reach the success goals with few updates on a CPU (n-step returns,
+  Double DQN, the DQfD margin loss, 3,000 step-1 updates, one update of 512 every 8 env steps
+  for 440,000 env steps, demonstrations from the probing expert, a decaying learning rate and
+  the best greedy networks kept as ``best.pt``; for state observations also 1,000 demonstration
+  episodes, hard starts and replayed failures, advantage-learning targets and the env's stroke
+  memory). For pixel observations ``fast`` first fits a state estimator to the demonstrations'
+  frames (step 0, 10,000 updates) and then trains as the state recipe does on its estimates.
+* ``gentle``: the ``fast`` state recipe learning from the noisy expert, asked to press less than
+  it (a charge on the force beyond each turn's threshold and a force budget), three times as long.
 
-A configuration is built as preset → TOML file → ``--set key=value`` overrides
+A configuration is built as recipe → TOML file → ``--set key=value`` overrides
 (:func:`build_config`).
 """
 
@@ -30,21 +30,18 @@ import difflib
 import math
 import os
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from cellsim.errors import CellsimError
-from cellsim.task import RewardWeights
 
 __all__ = [
     "DEMO_POLICIES",
     "PRESETS",
-    "TUNED_UPDATES",
     "VARIANTS",
     "TrainConfig",
-    "budget_hint",
     "build_config",
     "load_toml",
     "parse_overrides",
@@ -53,11 +50,48 @@ __all__ = [
 ]
 
 
-def _f(default: Any, help: str) -> Any:
+def _f(
+    default: Any,
+    help: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    choices: tuple[str, ...] | None = None,
+) -> Any:
+    """A config field with its help text and bounds (lo ≤ value ≤ hi, or one of choices)."""
     if isinstance(default, list | dict):
         raise TypeError("mutable default")
-    return field(default=default, metadata={"help": help})
+    bounds = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+    return field(default=default, metadata={"help": help, **bounds})
 
+
+def _out_of_bounds(value: Any, meta: Mapping[str, Any]) -> str | None:
+    """What is wrong with a field's value by its declared bounds, or None."""
+    if meta.get("choices") is not None:
+        choices = meta["choices"]
+        return None if value in choices else f"expected one of {'|'.join(choices)}"
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is None and hi is None:
+        return None
+    values = value if isinstance(value, tuple) else (value,)
+    if isinstance(value, tuple) and not value:
+        return "needs at least one value"
+    for v in values:
+        too_low = lo is not None and (v <= lo if meta.get("lo_open") else v < lo)
+        too_high = hi is not None and v > hi
+        if too_low or too_high or (isinstance(v, float) and not math.isfinite(v)):
+            return _bounds_text(lo, hi, bool(meta.get("lo_open")))
+    return None
+
+
+def _bounds_text(lo: float | None, hi: float | None, lo_open: bool) -> str:
+    if hi is None:
+        return f"must be {'>' if lo_open else '≥'} {lo:g}"
+    return f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+
+
+_EXPERIMENT = "an experiment that did not pay: docs/experiments.md"
 
 DEMO_POLICIES: tuple[str, ...] = ("expert", "probing-expert", "noisy-expert")
 """The scripted operators ``demo_policy`` can name (they record demonstrations, replay scenes)."""
@@ -73,54 +107,43 @@ VARIANTS: dict[str, tuple[bool, bool]] = {
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Every hyperparameter of the two-step DQN training (defaults: the ``paper`` preset).
+    """Every hyperparameter of the two-step DQN training (defaults: the ``paper`` recipe).
 
-    Field help texts are in each field's ``metadata["help"]``; :meth:`describe` lists them.
+    Each field declares its help text and bounds (``metadata``: ``help``, ``lo``, ``hi``,
+    ``choices``); :meth:`__post_init__` checks them all the same way, then the few rules that
+    tie two fields together (:data:`_RULES`). :meth:`describe` lists the fields.
     """
 
     # --- observation and network
-    obs_mode: str = _f("pixels", "observation: 'pixels' (stacked 80×80 frames) or 'state'")
-    stack: int = _f(4, "frames stacked per observation (paper: 4)")
+    obs_mode: str = _f("pixels", "observation: 'pixels' (stacked 80×80 frames) or 'state'",
+                       choices=("pixels", "state"))  # fmt: skip
+    stack: int = _f(4, "frames stacked per observation (paper: 4)", lo=1)
     network: str = _f(
-        "paper", "Q-network: 'paper' (Fig. 4), 'nature' (Nature DQN), 'small' (2013 DQN) or 'mlp'"
+        "paper",
+        "Q-network: 'paper' (Fig. 4), 'nature' (Nature DQN), 'small' (2013 DQN) or 'mlp'",
+        choices=("paper", "nature", "small", "mlp"),
     )
-    hidden_sizes: tuple[int, ...] = _f((256, 256), "hidden widths of the 'mlp' network")
-    state_delta_scale: float = _f(
-        0.0, "'mlp': also feed the differences of stacked state vectors times this; 0 = off"
+    hidden_sizes: tuple[int, ...] = _f((256, 256), "hidden widths of the 'mlp' network", lo=1)
+    species: str = _f(
+        "porcine",
+        "species preset of the cells (cellsim/presets/NAME.toml, or a TOML path): their"
+        " nominal mechanics and the ranges drawn at every reset",
     )
-    dueling: bool = _f(False, "dueling head: separate value and advantage streams (Wang 2016)")
     state_estimator: bool = _f(
         False,
-        "pixels: before step 1 (step 0), fit a CNN to read the state vector and whether the"
-        " cell turned from each stack of frames, supervised by the demonstrations' states; the"
-        " Q-network ('mlp') then acts on the last `stack` estimates with a stroke memory kept"
-        " from them (agents.dqn.estimator). The frames stay all the agent sees",
+        "pixels: before step 1 (step 0), fit a CNN to read the state vector from each stack of"
+        " frames, supervised by the demonstrations' states; the Q-network ('mlp') then acts on"
+        " the last `stack` estimates with a stroke memory kept from them"
+        " (agents.dqn.estimator). The frames stay all the agent sees",
     )
-    estimator_time_min: float = _f(
-        12.0, "state_estimator: wall-clock minutes of step 0, counted in time_limit_min; 0 = none"
-    )
-    estimator_updates: int = _f(0, "state_estimator: most step 0 updates; 0 = no limit")
-    estimator_batch_size: int = _f(128, "state_estimator: frame stacks per step 0 update")
-    estimator_learning_rate: float = _f(
-        1e-3, "state_estimator: Adam's step 0 rate at the start (falls linearly to a tenth)"
-    )
-    estimator_tune_interval: int = _f(
-        0,
-        "state_estimator: in step 2, one more estimator update every this many env steps, on"
-        " the frames the agent visits (labelled by the simulator) and the demonstrations'"
-        " half and half; 0 = the estimator stays as step 0 left it",
-    )
-    estimator_tune_batch_size: int = _f(
-        64, "state_estimator: frame stacks per step 2 estimator update (half visited)"
-    )
-    estimator_tune_capacity: int = _f(
-        20_000, "state_estimator: visited frame stacks kept for those updates (one in two)"
-    )
+    estimator_updates: int = _f(10_000, "state_estimator: step 0 updates (batches of 128)", lo=1)
     turn_threshold_deg: float = _f(
-        0.0,
+        0.4,
         "state_estimator: the stroke memory takes a move to have turned the cell when the"
         " polar body's direction about the cell's centre, read from the last two frames'"
-        " moments, changed by more than this [deg]; 0 = the estimator's learned classifier",
+        " moments, changed by more than this [deg]; 0 = the estimator's learned classifier"
+        " (which misreads far more turns)",
+        lo=0.0,
     )
     tip_reader: bool = _f(
         False,
@@ -129,8 +152,8 @@ class TrainConfig:
         " shape (agents.dqn.tip_reader, within about 0.5 µm) instead of the estimator's",
     )
     # --- environment
-    randomize: bool = _f(True, "draw the cell mechanics from the paper's ranges at every reset")
-    max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)")
+    randomize: bool = _f(True, "draw the cell mechanics from the species' ranges at every reset")
+    max_episode_steps: int = _f(500, "step limit of an episode (truncation, paper: 500)", lo=1)
     stroke_memory: bool = _f(
         False,
         "state observations: append the env's stroke memory (the depth that last turned the "
@@ -139,62 +162,56 @@ class TrainConfig:
     # --- prior knowledge
     prior_step1: bool = _f(True, "step 1: pretrain on the demonstrations alone")
     prior_step2: bool = _f(True, "step 2: keep a share of demonstrations in every batch")
-    demo_episodes: int = _f(200, "episodes recorded with demo_policy when --demos is not given")
+    demo_episodes: int = _f(
+        200, "episodes recorded with demo_policy when --demos is not given", lo=0
+    )
     demo_policy: str = _f(
-        "expert", "policy recording the demonstrations: expert, probing-expert or noisy-expert"
+        "expert",
+        "policy recording the demonstrations: expert, probing-expert or noisy-expert",
+        choices=DEMO_POLICIES,
     )
-    # --- step 1
-    pretrain_updates: int = _f(1_000_000, "step 1 updates on the demonstrations (paper: 1e6)")
-    # --- step 2 budget (the first limit reached ends training; 0 = no limit)
-    train_episodes: int = _f(9000, "step 2 episodes (paper: 9000); 0 = no limit")
-    train_env_steps: int = _f(0, "step 2 env steps; 0 = no limit")
-    time_limit_min: float = _f(
-        0.0,
-        "wall-clock limit of the whole run [min], every step and the final held-out evaluation"
-        " (step 2 stops as long before as the last evaluation took, and skips one that would"
-        " leave no room for the final one); 0 = none",
-    )
+    # --- budget: step 1 in updates, step 2 in episodes or env steps (the first reached ends it)
+    pretrain_updates: int = _f(1_000_000, "step 1 updates on the demonstrations (paper: 1e6)",
+                               lo=0)  # fmt: skip
+    train_episodes: int = _f(9000, "step 2 episodes (paper: 9000); 0 = no limit", lo=0)
+    train_env_steps: int = _f(0, "step 2 env steps; 0 = no limit", lo=0)
     # --- step 2 exploration and replay
-    learning_starts: int = _f(5000, "observation frames before step 2 updates (paper: 5000)")
-    epsilon_start: float = _f(0.2, "ε during observation and at the start of annealing (0.2)")
-    epsilon_end: float = _f(0.0001, "ε after annealing (paper: 0.0001)")
-    epsilon_anneal_frames: int = _f(200_000, "frames over which ε falls (paper: 200000)")
-    buffer_size: int = _f(50_000, "replay memory size in frames ≈ transitions (paper: 50000)")
-    batch_size: int = _f(64, "transitions per update (paper: 64)")
-    demo_fraction: float = _f(0.4, "share of demonstrations per step 2 batch (paper: 0.4)")
+    learning_starts: int = _f(5000, "observation frames before step 2 updates (paper: 5000)", lo=0)
+    epsilon_start: float = _f(0.2, "ε during observation and at the start of annealing (0.2)",
+                              lo=0.0, hi=1.0)  # fmt: skip
+    epsilon_end: float = _f(0.0001, "ε after annealing (paper: 0.0001)", lo=0.0, hi=1.0)
+    epsilon_anneal_frames: int = _f(200_000, "frames over which ε falls (paper: 200000)", lo=0)
+    buffer_size: int = _f(50_000, "replay memory size in frames ≈ transitions (paper: 50000)",
+                          lo=2)  # fmt: skip
+    batch_size: int = _f(64, "transitions per update (paper: 64)", lo=1)
+    demo_fraction: float = _f(0.4, "share of demonstrations per step 2 batch (paper: 0.4)",
+                              lo=0.0, hi=1.0)  # fmt: skip
     replay_failed_fraction: float = _f(
         0.0,
         "share of step 2 episodes that replay the scene of a failed training episode not yet"
         " solved (same seed: cell, mechanics, start); 0 = off, every episode new (the paper)",
+        lo=0.0,
+        hi=1.0,
     )
     hard_start_fraction: float = _f(
         0.0,
-        "share of step 2 episodes that are new scenes whose polar body starts at least"
-        " hard_start_deg from three o'clock (episode seeds redrawn until one does); the other"
-        " episodes are drawn as without it (replay_failed_fraction of them replay a failure);"
-        " 0 = off",
+        "share of step 2 episodes that are new scenes whose polar body starts at least 110°"
+        " from three o'clock (episode seeds redrawn until one does); the other episodes are"
+        " drawn as without it (replay_failed_fraction of them replay a failure); 0 = off",
+        lo=0.0,
+        hi=1.0,
     )
-    hard_start_deg: float = _f(110.0, "hard_start_fraction: the least starting distance [deg]")
-    lift_explore_prob: float = _f(
-        0.0,
-        "step 2's exploration only: after a step that turned the cell, with this probability"
-        " move the tip 1 um out along the contact normal (the move that indents least) instead"
-        " of acting, so the replay shows whether a shallower press still turns it; 0 = off",
-    )
-    failed_scenes_kept: int = _f(200, "most recent failed scenes kept for replay_failed_fraction")
-    train_frequency: int = _f(1, "env steps between updates in step 2")
-    gradient_steps: int = _f(1, "updates each time step 2 trains")
-    # --- learning
+    train_frequency: int = _f(1, "env steps between updates in step 2", lo=1)
+    # --- the training reward (evaluations and the logged returns keep Eq. 5 as published)
     force_weight_scale: float = _f(
-        1.0,
-        "multiplies Eq. 5's force penalty in the training reward only (the agent's and the"
-        " demonstrations' transitions); evaluations and the logged returns keep the paper's",
+        1.0, "multiplies Eq. 5's force penalty in the training reward", lo=0.0
     )
     excess_force_weight_scale: float = _f(
         0.0,
-        "charges, in the training reward only, each step's force beyond what turning the cell"
+        "charges in the training reward each step's force beyond what turning the cell"
         " needed (F_I - F_I,min of Eq. 3, known to the simulator, not observed) this many times"
         " Eq. 5's force weight, on top of force_weight_scale; 0 = off",
+        lo=0.0,
     )
     force_budget_fraction: float = _f(
         0.0,
@@ -205,185 +222,70 @@ class TrainConfig:
         " far over the budget, then by return; needs eval_interval_episodes > 0; demo_policy"
         " must be the scripted policy that recorded --demos (for a person's or a network's"
         " demonstrations the budget is a fraction of their own mean); 0 = off",
+        lo=0.0,
     )
-    force_multiplier_lr: float = _f(
-        10.0,
-        "force_budget_fraction: the multiplier's change per evaluation per unit of relative"
-        " overshoot (force / budget - 1)",
-    )
-    force_multiplier_max: float = _f(200.0, "force_budget_fraction: the multiplier's ceiling")
     exit_penalty: float = _f(
         0.0,
         "extra penalty for leaving the field of view, added to Eq. 5's fail term (-2) in the"
-        " training reward only; evaluations and the logged returns keep the paper's",
+        " training reward",
+        lo=0.0,
     )
-    gamma: float = _f(0.99, "discount factor (not in the paper; usual DQN value)")
-    learning_rate: float = _f(1e-4, "Adam learning rate (not in the paper)")
-    target_update_interval: int = _f(1000, "updates between target-network copies")
-    huber_delta: float = _f(1.0, "Huber loss threshold")
-    max_grad_norm: float = _f(10.0, "gradient clipping: max global L2 norm; 0 = off")
+    # --- learning
+    gamma: float = _f(0.99, "discount factor (not in the paper; usual DQN value)", lo=0.0, hi=1.0)
+    learning_rate: float = _f(1e-4, "Adam learning rate (not in the paper)", lo=0.0, lo_open=True)
+    target_update_interval: int = _f(1000, "updates between target-network copies", lo=1)
+    max_grad_norm: float = _f(10.0, "gradient clipping: max global L2 norm; 0 = off", lo=0.0)
     double_dqn: bool = _f(False, "Double DQN targets (off in the paper)")
-    n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)")
-    margin_weight: float = _f(0.0, "weight of the DQfD large-margin loss on demos; 0 = off")
-    margin: float = _f(0.8, "margin of the large-margin loss")
-    margin_end_fraction: float = _f(
-        1.0,
-        "margin_weight at the end of step 2's budget, as a fraction (linear decay over step 2;"
-        " 1 = off): 0 lets the agent leave its demonstrator's choices behind, the TD loss on"
-        " the demonstrations staying",
+    n_step: int = _f(1, "rewards summed before bootstrapping (paper: 1)", lo=1)
+    margin_weight: float = _f(
+        0.0, "weight of the DQfD large-margin loss (margin 0.8) on demos; 0 = off", lo=0.0
     )
     advantage_alpha: float = _f(
         0.0,
         "advantage learning: subtract this share of the target network's action gap at s from"
         " the TD target, widening the gaps between actions (Bellemare 2016; 0 = off)",
-    )
-    ema_tau: float = _f(
-        0.0,
-        "Polyak averaging: after every update the policy network moves this fraction of the way"
-        " to the online one; the average is what greedy evaluations play, best.pt keeps and"
-        " model.pt's policy is (0 = off: the online network itself)",
+        lo=0.0,
+        hi=1.0,
     )
     lr_end_fraction: float = _f(
-        1.0, "learning rate at the end of step 2's budget, as a fraction (linear decay; 1 = off)"
+        1.0,
+        "learning rate at the end of step 2's budget, as a fraction (linear decay; 1 = off)",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
     )
     # --- greedy evaluation during step 2 (keeps the best network as best.pt)
-    eval_interval_episodes: int = _f(0, "step 2 episodes between greedy evaluations; 0 = off")
-    eval_episodes: int = _f(30, "episodes of each greedy evaluation (fixed held-out seeds)")
+    eval_interval_episodes: int = _f(0, "step 2 episodes between greedy evaluations; 0 = off",
+                                     lo=0)  # fmt: skip
+    eval_episodes: int = _f(30, "episodes of each greedy evaluation (fixed held-out seeds)", lo=1)
     ensemble_size: int = _f(
         1,
         "networks whose mean Q-values best.pt acts on at the end of step 2: the final one and"
         " the best-evaluated ones before it (a snapshot ensemble); 1 = the single best network",
+        lo=1,
     )
     # --- run
     seed: int = _f(0, "seed of the run (network init, sampling, exploration, episodes)")
     torch_threads: int = _f(
-        0,
+        1,
         "CPU threads for torch; 0 = one per physical core this process may use"
-        " (OMP_NUM_THREADS if set); runs sharing a CPU should split its cores (1 each for 2"
-        " runs on 2 cores)",
+        " (OMP_NUM_THREADS if set). One is the default: the results do not depend on the"
+        " machine's core count, and a shared machine does not slow the update down",
+        lo=0,
     )
-    checkpoint_interval: int = _f(10_000, "updates between checkpoints (and at the end)")
-    log_interval: int = _f(250, "updates between rows of losses.csv")
-    random_level_episodes: int = _f(20, "random-policy episodes for the 'random' level of Fig. 5")
-    save_replay: bool = _f(True, "save the replay memory with each checkpoint (exact --resume)")
+    checkpoint_interval: int = _f(10_000, "updates between checkpoints (and at the end)", lo=1)
+    log_interval: int = _f(250, "updates between rows of losses.csv", lo=1)
+    random_level_episodes: int = _f(20, "random-policy episodes for the 'random' level of Fig. 5",
+                                    lo=0)  # fmt: skip
 
     def __post_init__(self) -> None:
-        def need(ok: bool, name: str, rule: str) -> None:
-            if not ok:
+        for f in fields(self):
+            problem = _out_of_bounds(getattr(self, f.name), f.metadata)
+            if problem:
+                raise ValueError(f"{f.name} = {getattr(self, f.name)!r}: {problem}")
+        for applies, name, rule in _RULES:
+            if applies(self):
                 raise ValueError(f"{name} = {getattr(self, name)!r}: {rule}")
-
-        need(self.obs_mode in ("pixels", "state"), "obs_mode", "expected 'pixels' or 'state'")
-        need(
-            self.network in ("paper", "nature", "small", "mlp"),
-            "network",
-            "expected paper|nature|small|mlp",
-        )
-        if self.obs_mode == "state":
-            need(self.network == "mlp", "network", "obs_mode = 'state' needs network = 'mlp'")
-            need(not self.state_estimator, "state_estimator", "needs obs_mode = 'pixels'")
-        elif self.state_estimator:
-            need(self.network == "mlp", "network", "state_estimator = true needs network = 'mlp'")
-            need(self.stack >= 2, "stack", "state_estimator = true needs at least 2 frames")
-            need(
-                self.estimator_time_min > 0 or self.estimator_updates > 0,
-                "estimator_time_min",
-                "set estimator_time_min or estimator_updates",
-            )
-            need(
-                self.time_limit_min <= 0 or self.estimator_time_min < self.time_limit_min,
-                "estimator_time_min",
-                f"step 0 must leave steps 1 and 2 some of time_limit_min = {self.time_limit_min:g}",
-            )
-        else:
-            need(self.network != "mlp", "network", "obs_mode = 'pixels' needs paper|nature|small")
-        need(not self.tip_reader or self.state_estimator, "tip_reader", "needs state_estimator")
-        if not self.state_estimator:
-            need(
-                self.estimator_tune_interval == 0,
-                "estimator_tune_interval",
-                "needs state_estimator = true",
-            )
-        if self.obs_mode == "pixels":
-            need(not self.stroke_memory, "stroke_memory", "needs obs_mode = 'state'")
-        need(len(self.hidden_sizes) > 0 and min(self.hidden_sizes) > 0, "hidden_sizes", "≥ 1 each")
-        for name in (
-            "stack",
-            "max_episode_steps",
-            "batch_size",
-            "train_frequency",
-            "gradient_steps",
-            "target_update_interval",
-            "n_step",
-            "checkpoint_interval",
-            "log_interval",
-            "ensemble_size",
-            "estimator_batch_size",
-            "estimator_tune_capacity",
-        ):
-            need(getattr(self, name) >= 1, name, "must be ≥ 1")
-        need(self.estimator_tune_batch_size >= 2, "estimator_tune_batch_size", "must be ≥ 2")
-        for name in (
-            "torch_threads",
-            "demo_episodes",
-            "pretrain_updates",
-            "train_episodes",
-            "train_env_steps",
-            "learning_starts",
-            "epsilon_anneal_frames",
-            "random_level_episodes",
-            "eval_interval_episodes",
-            "estimator_updates",
-            "estimator_tune_interval",
-        ):
-            need(getattr(self, name) >= 0, name, "must be ≥ 0")
-        need(self.failed_scenes_kept >= 1, "failed_scenes_kept", "must be ≥ 1")
-        need(self.eval_episodes >= 1, "eval_episodes", "must be ≥ 1")
-        need(0.0 < self.lr_end_fraction <= 1.0, "lr_end_fraction", "must be in (0, 1]")
-        need(self.buffer_size >= 2, "buffer_size", "must be ≥ 2")
-        need(0.0 <= self.hard_start_deg < 180.0, "hard_start_deg", "must be in [0, 180)")
-        for name in (
-            "epsilon_start",
-            "epsilon_end",
-            "demo_fraction",
-            "gamma",
-            "replay_failed_fraction",
-            "hard_start_fraction",
-            "lift_explore_prob",
-            "ema_tau",
-            "advantage_alpha",
-            "margin_end_fraction",
-        ):
-            need(0.0 <= getattr(self, name) <= 1.0, name, "must be in [0, 1]")
-        for name in ("learning_rate", "huber_delta", "estimator_learning_rate"):
-            value = getattr(self, name)
-            need(math.isfinite(value) and value > 0, name, "must be > 0")
-        for name in (
-            "max_grad_norm",
-            "margin_weight",
-            "margin",
-            "time_limit_min",
-            "state_delta_scale",
-            "force_weight_scale",
-            "excess_force_weight_scale",
-            "force_budget_fraction",
-            "force_multiplier_lr",
-            "force_multiplier_max",
-            "exit_penalty",
-            "estimator_time_min",
-            "turn_threshold_deg",
-        ):
-            value = getattr(self, name)
-            need(math.isfinite(value) and value >= 0, name, "must be ≥ 0")
-        need(
-            self.demo_policy in DEMO_POLICIES,
-            "demo_policy",
-            "expected expert|probing-expert|noisy-expert",
-        )
-        need(
-            self.train_episodes > 0 or self.train_env_steps > 0 or self.time_limit_min > 0,
-            "train_episodes",
-            "set at least one of train_episodes, train_env_steps, time_limit_min",
-        )
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -400,23 +302,19 @@ class TrainConfig:
         return self.prior_step1 or self.prior_step2 or self.state_estimator
 
     def env_kwargs(self) -> dict[str, Any]:
-        """Arguments of :func:`cellsim.make_env` for this configuration (``stack`` included)."""
+        """Arguments of :func:`cellsim.make_env` for this configuration (``stack`` included).
+
+        The env is the paper's, with Eq. 5 as published: the training reward's changes are
+        :class:`agents.dqn.reward.TrainingReward`'s.
+        """
         return {
             "stack": self.stack,
             "obs_mode": self.obs_mode,
             "randomize": self.randomize,
             "max_episode_steps": self.max_episode_steps,
             **({"stroke_memory": True} if self.stroke_memory else {}),
+            **({"preset": self.species} if self.species != "porcine" else {}),
         }
-
-    def train_env_kwargs(self) -> dict[str, Any]:
-        """:meth:`env_kwargs` of the env the agent trains in: the force weight rescaled."""
-        kwargs = self.env_kwargs()
-        if self.force_weight_scale != 1.0:
-            kwargs["reward_weights"] = RewardWeights(
-                force_per_n=RewardWeights().force_per_n * self.force_weight_scale
-            )
-        return kwargs
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (tuples as lists), for checkpoints and JSON."""
@@ -425,29 +323,97 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> TrainConfig:
-        """Rebuild a configuration saved by :meth:`to_dict` (unknown keys are an error)."""
-        return cls().replace(**values)
+        """Rebuild a configuration saved by :meth:`to_dict`.
+
+        A parameter of an earlier version that this one removed is dropped where it held the
+        value that behaves as this version does, and refused (one line naming it) otherwise;
+        any other unknown key is an error.
+        """
+        kept = {}
+        for key, value in values.items():
+            if key in REMOVED_FIELDS:
+                if value != REMOVED_FIELDS[key][0]:
+                    raise ValueError(_removed(key, value))
+                continue
+            kept[key] = value
+        return cls().replace(**kept)
 
     def replace(self, **changes: Any) -> TrainConfig:
         """A copy with some fields changed, values coerced to the fields' types."""
         names = {f.name: f for f in fields(self)}
         coerced = {}
         for key, value in changes.items():
+            if key in REMOVED_FIELDS:
+                raise ValueError(_removed(key))
             if key not in names:
                 raise ValueError(_unknown(key, names))
             coerced[key] = _coerce(key, getattr(self, key), value)
         return dataclasses.replace(self, **coerced)
 
     @classmethod
-    def describe(cls) -> str:
-        """One line per field: name, default (paper preset) and help."""
-        base = cls()
+    def describe(cls, base: TrainConfig | None = None) -> str:
+        """One line per field: name, value in ``base`` (default: the paper recipe's) and help."""
+        base = cls() if base is None else base
         rows = []
         for f in fields(cls):
             value = getattr(base, f.name)
             shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
-            rows.append(f"  {f.name} (default {shown}): {f.metadata['help']}")
+            rows.append(f"  {f.name} ({shown}): {f.metadata['help']}")
         return "\n".join(rows)
+
+
+_RULES: tuple[tuple[Callable[[TrainConfig], bool], str, str], ...] = (
+    (lambda c: c.obs_mode == "state" and c.network != "mlp", "network",
+     "obs_mode = 'state' needs network = 'mlp'"),
+    (lambda c: c.obs_mode == "state" and c.state_estimator, "state_estimator",
+     "needs obs_mode = 'pixels'"),
+    (lambda c: c.state_estimator and c.network != "mlp", "network",
+     "state_estimator = true needs network = 'mlp'"),
+    (lambda c: c.state_estimator and c.stack < 2, "stack",
+     "state_estimator = true needs at least 2 frames"),
+    (lambda c: c.obs_mode == "pixels" and not c.state_estimator and c.network == "mlp",
+     "network", "obs_mode = 'pixels' needs paper|nature|small"),
+    (lambda c: c.tip_reader and not c.state_estimator, "tip_reader", "needs state_estimator"),
+    (lambda c: c.obs_mode == "pixels" and c.stroke_memory, "stroke_memory",
+     "needs obs_mode = 'state'"),
+    (lambda c: c.train_episodes == 0 and c.train_env_steps == 0, "train_episodes",
+     "step 2 needs a budget: set train_episodes or train_env_steps"),
+    (lambda c: c.force_budget_fraction > 0 and c.eval_interval_episodes == 0,
+     "force_budget_fraction",
+     "needs greedy evaluations (their force steps the multiplier): set eval_interval_episodes > 0"),
+)  # fmt: skip
+"""Rules that tie fields together: (is broken, field named in the error, the rule)."""
+
+REMOVED_FIELDS: dict[str, tuple[Any, str]] = {
+    "time_limit_min": (0.0, "budgets are in updates and env steps; cap the wall clock with"
+                            " cellsim train --minutes"),
+    "estimator_time_min": (0.0, "step 0's budget is estimator_updates"),
+    "estimator_batch_size": (128, "step 0 uses batches of 128"),
+    "estimator_learning_rate": (1e-3, "step 0's rate is 1e-3, falling to a tenth"),
+    "hard_start_deg": (110.0, "hard starts are at least 110° from three o'clock"),
+    "failed_scenes_kept": (200, "the 200 most recent failed scenes are kept"),
+    "force_multiplier_lr": (10.0, "the force budget's multiplier steps by 10"),
+    "force_multiplier_max": (200.0, "the force budget's multiplier stops at 200"),
+    "huber_delta": (1.0, "the Huber loss's threshold is 1"),
+    "margin": (0.8, "the large margin is 0.8"),
+    "gradient_steps": (1, "step 2 makes one update every train_frequency env steps"),
+    "save_replay": (True, "the replay memory is saved with every checkpoint"),
+    "state_delta_scale": (0.0, _EXPERIMENT),
+    "dueling": (False, _EXPERIMENT),
+    "ema_tau": (0.0, _EXPERIMENT),
+    "estimator_tune_interval": (0, _EXPERIMENT),
+    "estimator_tune_batch_size": (64, _EXPERIMENT),
+    "estimator_tune_capacity": (20_000, _EXPERIMENT),
+    "lift_explore_prob": (0.0, _EXPERIMENT),
+    "margin_end_fraction": (1.0, _EXPERIMENT),
+}  # fmt: skip
+"""Parameters of earlier versions: name → (the value that behaves as this version does, why)."""
+
+
+def _removed(key: str, value: Any = None) -> str:
+    why = REMOVED_FIELDS[key][1]
+    shown = "" if value is None else f" = {value!r}"
+    return f"training parameter {key}{shown} was removed ({why})"
 
 
 def _unknown(key: str, names: Sequence[str]) -> str:
@@ -583,7 +549,9 @@ _FAST_STATE: dict[str, Any] = {
     "exit_penalty": 20.0,
     "target_update_interval": 500,
     "buffer_size": 100_000,
-    "time_limit_min": 10.0,
+    # ≈ 58,000 updates (3,000 in step 1, one every 8 of 439,000 env steps): what the preset's
+    # results were tuned and measured with (BENCHMARKS.md, "State observations")
+    "train_env_steps": 440_000,
     "checkpoint_interval": 5000,
 }
 
@@ -595,82 +563,31 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "fast": {
         "pixels": {
             # the frames are read into state estimates (step 0), and the state preset learns
-            # on those: a CNN trained end to end on the reward stopped at 61-64% in an hour (97.1%
-            # with this and turn_threshold_deg, one seed)
+            # on those: a CNN trained end to end on the reward stopped at 61-64%
             **{k: v for k, v in _FAST_STATE.items() if k != "stroke_memory"},
             "state_estimator": True,
-            "estimator_time_min": 12.0,
-            # the stroke memory's "the cell turned" from the moments, not the classifier:
-            # a true-state Q-network on the estimates solves 92% against 76% (BENCHMARKS.md,
-            # "Pixel observations, the `fast` preset", "Which of the estimator's readings cost
-            # most")
-            "turn_threshold_deg": 0.4,
+            "estimator_updates": 10_000,
             # near the edges the tip is read from the frame by the pipette's shape: the
-            # network alone then nearly keeps the pipette in sight (98.6% with 0%, 99.3% and
-            # 98.3% with 0.1% out of sight, seeds 2, 1, 0, against 96.3-97.2% with 1.3-2.2%)
+            # network alone then nearly keeps the pipette in sight
             "tip_reader": True,
-            "time_limit_min": 60.0,
             "eval_interval_episodes": 150,
         },
         "state": _FAST_STATE,
     },
+    # the fast state recipe learning from a person's stand-in and asked to press less than it:
+    # a training charge on the force beyond each turn's threshold and a force budget of 0.9×
+    # the demonstrator's (docs/training.md, "Pressing less than the demonstrator")
+    "gentle": {
+        "state": {
+            **_FAST_STATE,
+            "demo_policy": "noisy-expert",
+            "excess_force_weight_scale": 20.0,
+            "force_budget_fraction": 0.9,
+            "train_env_steps": 1_320_000,
+        },
+    },
 }
-"""Preset name → observation mode → field overrides of the :class:`TrainConfig` defaults."""
-
-
-TUNED_UPDATES: dict[tuple[str, str], int] = {("fast", "state"): 58_000}
-"""(preset, obs_mode) → network updates its time limit bought on the machine it was tuned on.
-
-The ``fast`` state preset's results in BENCHMARKS.md ("State observations, the `fast` preset")
-come from runs of 59,000–68,000 updates in 10 minutes (two torch threads, one per core). One
-thread on a CPU half as fast made 27,000–32,000 and lost about 1.5 points of success on average;
-20 minutes there gave the tuned results back."""
-
-
-def budget_hint(
-    preset_name: str, obs_mode: str, summary: Mapping[str, Any], time_limit_min: float
-) -> str | None:
-    """A one-line hint when a time-limited run made far fewer updates than its preset was tuned on.
-
-    Parameters
-    ----------
-    preset_name, obs_mode : str
-        The preset and observation the run was configured from.
-    summary : mapping
-        The run's ``summary.json`` (``counters["updates"]``, ``stopped_by_time_limit`` and,
-        named in the hint, ``torch_threads``).
-    time_limit_min : float
-        The run's ``time_limit_min``.
-
-    Returns
-    -------
-    str or None
-        The hint, naming the time limit that would buy the tuned number of updates on this
-        CPU (and ``torch_threads=0`` if the run used fewer threads than the physical cores it
-        may use); None if the preset has no tuned count, the time limit is not the preset's own (one
-        chosen on purpose), the run did not stop on it or made at least 80% of the tuned
-        updates.
-    """
-    tuned = TUNED_UPDATES.get((preset_name, obs_mode))
-    updates = int(summary.get("counters", {}).get("updates", 0))
-    if not tuned or not summary.get("stopped_by_time_limit") or updates <= 0:
-        return None
-    if float(time_limit_min) != preset(preset_name, obs_mode).time_limit_min:
-        return None
-    if updates >= 0.8 * tuned:
-        return None
-    minutes = math.ceil(float(time_limit_min) * tuned / updates)
-    threads = summary.get("torch_threads")
-    on = f" on {threads} torch thread{'s' if threads != 1 else ''}" if threads else ""
-    hint = (
-        f"this CPU made {updates:,} updates in {float(time_limit_min):g} min{on}; the"
-        f" {preset_name} {obs_mode} preset's results (BENCHMARKS.md) come from ≈{tuned:,}: for"
-        f" them, train with --set time_limit_min={minutes}"
-    )
-    cores = resolve_threads(0)
-    if threads and int(threads) < cores:
-        hint += f" (or with --set torch_threads=0, which uses all {cores} cores)"
-    return hint
+"""Recipe name → observation mode → field overrides of the :class:`TrainConfig` defaults."""
 
 
 SYSFS_CPU = Path("/sys/devices/system/cpu")
@@ -720,8 +637,8 @@ def preset(name: str, obs_mode: str = "pixels") -> TrainConfig:
 
     Parameters
     ----------
-    name : {"paper", "fast"}
-        Preset.
+    name : {"paper", "fast", "gentle"}
+        Recipe.
     obs_mode : {"pixels", "state"}, default "pixels"
         Observation; with ``state`` the network is an MLP on the unstacked state vector.
 
@@ -731,9 +648,10 @@ def preset(name: str, obs_mode: str = "pixels") -> TrainConfig:
         The preset's configuration.
     """
     if name not in PRESETS:
-        raise ValueError(f"preset = {name!r}: expected one of {', '.join(PRESETS)}")
+        raise ValueError(f"recipe = {name!r}: expected one of {', '.join(PRESETS)}")
     if obs_mode not in PRESETS[name]:
-        raise ValueError(f"obs_mode = {obs_mode!r}: expected 'pixels' or 'state'")
+        modes = " or ".join(repr(m) for m in PRESETS[name])
+        raise ValueError(f"obs_mode = {obs_mode!r}: recipe {name!r} has {modes}")
     return TrainConfig().replace(obs_mode=obs_mode, **PRESETS[name][obs_mode])
 
 
@@ -780,7 +698,7 @@ def build_config(
     Parameters
     ----------
     preset_name : str, default "paper"
-        ``paper`` or ``fast``.
+        The recipe: ``paper``, ``fast`` or ``gentle``.
     obs_mode : str, default "pixels"
         Observation mode selecting the preset's variant.
     toml_path : path, optional

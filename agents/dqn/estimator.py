@@ -49,10 +49,8 @@ __all__ = [
     "EstimatedObservation",
     "EstimatedStateEnv",
     "EstimatorFit",
-    "EstimatorTuner",
     "StateEstimator",
     "StrokeTracker",
-    "VisitedFrames",
     "estimated_states",
     "fit_estimator",
     "frame_moments",
@@ -587,13 +585,11 @@ class EstimatedStateEnv(gym.Wrapper):
         env: gym.Env,
         estimator: StateEstimator,
         stack: int,
-        visited: VisitedFrames | None = None,
         turn_threshold_deg: float = 0.0,
         tip_reader: Any = None,
     ) -> None:
         super().__init__(env)
         self._estimate = EstimatedObservation(estimator, stack, turn_threshold_deg, tip_reader)
-        self.visited = visited
         shape = (int(stack), len(OBS_FIELDS)) if int(stack) > 1 else (len(OBS_FIELDS),)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
 
@@ -606,136 +602,12 @@ class EstimatedStateEnv(gym.Wrapper):
         """Reset the wrapped env and the estimates; the first observation's estimate."""
         obs, info = self.env.reset(**kwargs)
         self._estimate.reset()
-        if self.visited is not None:
-            self.visited.offer(obs, self.env.unwrapped.state_vector(), turned=False)
         return self._estimate(obs), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Step the wrapped env; its reward, ends and info with the estimated observation."""
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self.visited is not None:
-            turned = bool(info["in_contact"]) and info["rotated_deg"] != 0.0
-            self.visited.offer(obs, self.env.unwrapped.state_vector(), turned)
         return self._estimate(obs), reward, terminated, truncated, info
-
-
-class VisitedFrames:
-    """The frame stacks the agent visits, with the simulator's labels: a ring of ``capacity``.
-
-    The demonstrations show the estimator only the expert's scenes; the agent's own (a stroke
-    that runs wide, a tip near the edge of the field of view) are where it errs most. Kept
-    while the agent trains (:class:`EstimatedStateEnv` ``visited=``), they let
-    :class:`EstimatorTuner` go on fitting the estimator on them (DAgger, Ross et al. 2011, for
-    perception). The labels come from the simulator
-    (:meth:`cellsim.env.CellRotationEnv.state_vector`), as step 0's do.
-
-    Parameters
-    ----------
-    capacity : int
-        Stacks kept (the oldest are overwritten); ``stack·H·W`` bytes each.
-    stack, frame_size : int
-        Shape of a stack: ``(stack, frame_size, frame_size)``.
-    every : int, default 2
-        Keep one offered stack in ``every`` (neighbouring frames are nearly alike).
-    """
-
-    def __init__(self, capacity: int, stack: int, frame_size: int = FRAME_SIZE_PX, every: int = 2):
-        if int(capacity) < 1 or int(every) < 1:
-            raise ValueError(f"capacity = {capacity!r} and every = {every!r} must be ≥ 1")
-        self.capacity, self.every = int(capacity), int(every)
-        self.frames = np.zeros((self.capacity, int(stack), frame_size, frame_size), np.uint8)
-        self.targets = np.zeros((self.capacity, len(ESTIMATED_FIELDS)), np.float32)
-        self.offered = 0  # stacks offered so far
-        self.stored = 0  # stacks stored so far (the next goes to stored % capacity)
-
-    def __len__(self) -> int:
-        return min(self.stored, self.capacity)
-
-    def offer(self, frames: np.ndarray, state: np.ndarray, turned: bool) -> None:
-        """Offer one stack and its labels (the state vector's first 13 fields, "turned")."""
-        self.offered += 1
-        if (self.offered - 1) % self.every:
-            return
-        i = self.stored % self.capacity
-        self.frames[i] = frames
-        self.targets[i, :-1] = np.asarray(state, dtype=np.float32)[:_N_STATE]
-        self.targets[i, -1] = float(turned)
-        self.stored += 1
-
-    def sample(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """``n`` stacks and their ``(n, 14)`` targets, drawn uniformly with replacement."""
-        if not len(self):
-            raise ValueError("no visited frames to sample")
-        idx = rng.integers(len(self), size=int(n))
-        return self.frames[idx], self.targets[idx]
-
-
-class EstimatorTuner:
-    """Go on fitting a state estimator while the agent trains: half visited frames, half demos.
-
-    One :meth:`update` is a gradient step of step 0's loss on ``batch_size`` stacks, half
-    drawn from :class:`VisitedFrames` and half from the demonstrations' frames (so that the
-    expert's scenes are not forgotten), with its own Adam at step 0's final learning rate.
-
-    Parameters
-    ----------
-    estimator : StateEstimator
-        The fitted estimator; updated in place (the agent's observations follow at once).
-    data : mapping of str to numpy.ndarray
-        The demonstrations it was fitted to (``frames``, ``states``, ``memory``,
-        ``episode_start``).
-    visited : VisitedFrames
-        The agent's labelled stacks.
-    batch_size : int
-        Stacks per update (half from each source).
-    learning_rate : float
-        Adam's rate.
-    """
-
-    def __init__(
-        self,
-        estimator: StateEstimator,
-        data: Mapping[str, np.ndarray],
-        visited: VisitedFrames,
-        batch_size: int,
-        learning_rate: float,
-    ) -> None:
-        if int(batch_size) < 2:
-            raise ValueError(f"batch_size = {batch_size!r}: the tuner needs at least 2 stacks")
-        self.estimator, self.visited = estimator, visited
-        self.frames = np.asarray(data["frames"])
-        starts = np.asarray(data["episode_start"], dtype=np.int64)
-        self.stacks = _stack_indices(starts, len(self.frames), estimator.stack)
-        self.targets = _targets(data)
-        self.n_visited = int(batch_size) // 2
-        self.n_demo = int(batch_size) - self.n_visited
-        self.optimizer = torch.optim.Adam(estimator.parameters(), lr=learning_rate)
-        self.updates = 0
-        self.seconds = 0.0  # spent in updates [s]
-
-    def _normalise(self, targets: np.ndarray) -> torch.Tensor:
-        est = self.estimator
-        y = torch.from_numpy(np.asarray(targets, dtype=np.float32))
-        return (y - est.target_mean) / est.target_scale  # the turned column: mean 0, scale 1
-
-    def update(self, rng: np.random.Generator) -> float:
-        """One gradient step (none while no frame was visited); returns the loss."""
-        if not len(self.visited):
-            return math.nan
-        t0 = time.perf_counter()
-        frames_v, targets_v = self.visited.sample(rng, self.n_visited)
-        idx = rng.integers(len(self.frames), size=self.n_demo)
-        x = torch.from_numpy(np.concatenate([frames_v, self.frames[self.stacks[idx]]]))
-        y = self._normalise(np.concatenate([targets_v, self.targets[idx]]))
-        self.estimator.train()
-        loss = _loss(self.estimator, x, y)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizer.step()
-        self.estimator.eval()
-        self.updates += 1
-        self.seconds += time.perf_counter() - t0
-        return float(loss.detach())
 
 
 @dataclass(frozen=True)
@@ -772,8 +644,7 @@ def fit_estimator(
     stack: int = 4,
     batch_size: int = 128,
     learning_rate: float = 1e-3,
-    max_updates: int = 0,
-    time_limit_s: float = 0.0,
+    max_updates: int = 10_000,
     validation_fraction: float = 0.05,
     log: Callable[[str], None] | None = None,
 ) -> EstimatorFit:
@@ -792,13 +663,13 @@ def fit_estimator(
     batch_size : int, default 128
         Stacks per update.
     learning_rate : float, default 1e-3
-        Adam's rate at the start; it falls linearly to a tenth by the end of the budget.
-    max_updates, time_limit_s : int, float
-        Budget: the first reached ends the fit (0 = no limit; at least one must be set).
+        Adam's rate at the start; it falls linearly to a tenth by the last update.
+    max_updates : int, default 10000
+        Updates (≥ 1).
     validation_fraction : float, default 0.05
         Share of the episodes held out for :attr:`EstimatorFit.validation` (at least one).
     log : callable, optional
-        Receives progress lines.
+        Receives a progress line every 30 s.
 
     Returns
     -------
@@ -810,31 +681,76 @@ def fit_estimator(
         If the demonstrations lack the stroke memory or hold fewer than two episodes.
     """
     say = log or (lambda _msg: None)
-    if max_updates <= 0 and time_limit_s <= 0:
-        raise ValueError("fit_estimator needs max_updates or time_limit_s")
+    _check_fit_inputs(data, max_updates)
+    frames = np.asarray(data["frames"])
+    starts = np.asarray(data["episode_start"], dtype=np.int64)
+    t0 = time.perf_counter()  # the fit's time counts the moments, computed once per frame
+    per_frame = frame_moments(frames)
+    targets = _targets(data)
+    stacks = _stack_indices(starts, len(frames), stack)
+    train_idx, val_idx = _split_episodes(starts, len(frames), validation_fraction, rng)
+    est = _standardised_estimator(
+        stack, frames.shape[-1], targets[train_idx], per_frame, stacks, train_idx, rng
+    )
+    optimizer = torch.optim.Adam(est.parameters(), lr=learning_rate)
+    norm_targets = torch.from_numpy((targets - est.target_mean.numpy()) / est.target_scale.numpy())
+    next_log = 30.0
+    est.train()
+    for updates in range(max_updates):
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate * (1.0 - 0.9 * (updates / max_updates))
+        idx = train_idx[rng.integers(len(train_idx), size=batch_size)]
+        x = torch.from_numpy(frames[stacks[idx]])
+        loss = _loss(est, x, norm_targets[idx], _stack_moments(per_frame, stacks[idx]))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if time.perf_counter() - t0 >= next_log:
+            next_log += 30.0
+            say(f"step 0: {updates + 1} estimator updates, loss {float(loss.detach()):.4f}")
+    seconds = time.perf_counter() - t0
+    est.eval()
+    pred = _estimate_stacks(est, frames, stacks[val_idx], per_frame=per_frame)
+    validation = _validation(pred, targets[val_idx])
+    return EstimatorFit(est, max_updates, seconds, validation, per_frame)
+
+
+def _check_fit_inputs(data: Mapping[str, np.ndarray], max_updates: int) -> None:
+    if max_updates < 1:
+        raise ValueError(f"max_updates = {max_updates!r}: fit_estimator needs ≥ 1")
     if "memory" not in data:
         raise CellsimError(
             "the state estimator learns from demonstrations with a stroke memory: record them"
             " again with cellsim demos"
         )
-    frames = np.asarray(data["frames"])
-    starts = np.asarray(data["episode_start"], dtype=np.int64)
-    if len(starts) < 2:
+    if len(data["episode_start"]) < 2:
         raise CellsimError("the state estimator needs demonstrations of at least 2 episodes")
-    t0 = time.perf_counter()  # the budget counts the moments, computed once for every frame
-    per_frame = frame_moments(frames)
-    targets = _targets(data)
-    stacks = _stack_indices(starts, len(frames), stack)
-    episode = np.searchsorted(starts, np.arange(len(frames)), side="right") - 1
+
+
+def _split_episodes(
+    starts: np.ndarray, n_frames: int, validation_fraction: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices of the training and the held-out episodes."""
+    episode = np.searchsorted(starts, np.arange(n_frames), side="right") - 1
     n_val = max(1, round(validation_fraction * len(starts)))
     held_out = np.zeros(len(starts), dtype=bool)
     held_out[rng.choice(len(starts), n_val, replace=False)] = True
-    train_idx = np.flatnonzero(~held_out[episode])
-    val_idx = np.flatnonzero(held_out[episode])
+    return np.flatnonzero(~held_out[episode]), np.flatnonzero(held_out[episode])
 
-    est = StateEstimator(stack, frames.shape[-1])
-    mean = targets[train_idx].mean(0)
-    scale = targets[train_idx].std(0) + 1e-3
+
+def _standardised_estimator(
+    stack: int,
+    frame_size: int,
+    train_targets: np.ndarray,
+    per_frame: torch.Tensor,
+    stacks: np.ndarray,
+    train_idx: np.ndarray,
+    rng: np.random.Generator,
+) -> StateEstimator:
+    """A new estimator whose targets and moments are standardised on the training frames."""
+    est = StateEstimator(stack, frame_size)
+    mean = train_targets.mean(0)
+    scale = train_targets.std(0) + 1e-3
     mean[-1], scale[-1] = 0.0, 1.0  # the turned logit is not standardised
     est.target_mean.copy_(torch.from_numpy(mean))
     est.target_scale.copy_(torch.from_numpy(scale))
@@ -843,57 +759,32 @@ def fit_estimator(
         m = _stack_moments(per_frame, stacks[sample])
         est.moment_mean.copy_(m.mean(0))
         est.moment_scale.copy_(m.std(0) + 1e-4)
-    optimizer = torch.optim.Adam(est.parameters(), lr=learning_rate)
-    norm_targets = torch.from_numpy((targets - mean) / scale)
+    return est
 
-    updates, next_log = 0, 30.0
 
-    def used() -> float:
-        parts = [0.0]
-        if max_updates > 0:
-            parts.append(updates / max_updates)
-        if time_limit_s > 0:
-            parts.append((time.perf_counter() - t0) / time_limit_s)
-        return max(parts)
-
-    est.train()
-    while used() < 1.0:
-        for group in optimizer.param_groups:
-            group["lr"] = learning_rate * (1.0 - 0.9 * used())
-        idx = train_idx[rng.integers(len(train_idx), size=batch_size)]
-        x = torch.from_numpy(frames[stacks[idx]])
-        loss = _loss(est, x, norm_targets[idx], _stack_moments(per_frame, stacks[idx]))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        updates += 1
-        if time.perf_counter() - t0 >= next_log:
-            next_log += 30.0
-            say(f"step 0: {updates} estimator updates, loss {float(loss.detach()):.4f}")
-    seconds = time.perf_counter() - t0
-    est.eval()
-
-    pred = _estimate_stacks(est, frames, stacks[val_idx], per_frame=per_frame)
-    true = targets[val_idx]
-    mae = {name: float(np.mean(np.abs(pred[:, j] - true[:, j]))) for j, name in
-           enumerate(ESTIMATED_FIELDS[:-1])}  # fmt: skip
+def _validation(pred: np.ndarray, true: np.ndarray) -> dict[str, Any]:
+    """The estimates' errors on held-out frames (:attr:`EstimatorFit.validation`)."""
+    mae = {
+        name: float(np.mean(np.abs(pred[:, j] - true[:, j])))
+        for j, name in enumerate(ESTIMATED_FIELDS[:-1])
+    }
     contact = true[:, _IN_CONTACT] > 0.5
     polar = ESTIMATED_FIELDS.index("polar_cos")
     angle_err = np.arctan2(pred[:, polar + 1], pred[:, polar]) - np.arctan2(
         true[:, polar + 1], true[:, polar]
     )
     angle_err = np.abs((angle_err + math.pi) % (2 * math.pi) - math.pi)
-    validation = {
-        "frames": len(val_idx),
+    some = len(true) > 0
+    return {
+        "frames": len(true),
         "mae": mae,
         "indentation_mae_um": float(
             np.mean(np.abs(pred[contact, _INDENT] - true[contact, _INDENT])) * 10.0
         )
         if contact.any()
         else math.nan,
-        "polar_mae_deg": float(np.degrees(angle_err.mean())) if len(val_idx) else math.nan,
+        "polar_mae_deg": float(np.degrees(angle_err.mean())) if some else math.nan,
         "turned_accuracy": float(np.mean((pred[:, -1] > 0.5) == (true[:, -1] > 0.5)))
-        if len(val_idx)
+        if some
         else math.nan,
     }
-    return EstimatorFit(est, updates, seconds, validation, per_frame)

@@ -20,7 +20,6 @@ from torch import nn
 
 __all__ = [
     "NETWORKS",
-    "DuelingHead",
     "MLPQNetwork",
     "NatureQNetwork",
     "PaperQNetwork",
@@ -36,55 +35,16 @@ def _conv_out(module: nn.Module, obs_shape: Sequence[int]) -> int:
         return int(module(torch.zeros(1, *obs_shape)).numel())
 
 
-class DuelingHead(nn.Module):
-    """Dueling output (Wang et al. 2016): ``Q(s, a) = V(s) + A(s, a) − mean_a A(s, a)``.
-
-    The value and the advantages have their own streams on the shared features, so the network
-    learns how good a state is once for all actions, and the small differences between the
-    actions (here ≈ 0.01–0.5 next to state values of tens) separately from it.
-
-    Parameters
-    ----------
-    n_features : int
-        Width of the shared features.
-    n_actions : int
-        Number of actions.
-    hidden : int, default 0
-        Width of a hidden layer (with a ReLU) in each stream; 0: one linear layer per stream.
-    """
-
-    def __init__(self, n_features: int, n_actions: int, hidden: int = 0) -> None:
-        super().__init__()
-
-        def stream(n_out: int) -> nn.Module:
-            if hidden <= 0:
-                return nn.Linear(n_features, n_out)
-            return nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Linear(hidden, n_out))
-
-        self.value = stream(1)
-        self.advantage = stream(n_actions)
-
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        """Q-values ``(B, n_actions)`` of features ``(B, n_features)``."""
-        adv = self.advantage(features)
-        return self.value(features) + adv - adv.mean(dim=1, keepdim=True)
-
-
 class _FrameQNetwork(nn.Module):
     """Common part of the CNNs: a 512-unit head on ``self.features`` and the uint8 scaling."""
 
     features: nn.Sequential
 
-    def _add_head(
-        self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False, width: int = 512
-    ) -> None:
+    def _add_head(self, obs_shape: Sequence[int], n_actions: int, width: int = 512) -> None:
         n_features = _conv_out(self.features, obs_shape)
-        if dueling:
-            self.head: nn.Module = DuelingHead(n_features, n_actions, hidden=width)
-        else:
-            self.head = nn.Sequential(
-                nn.Linear(n_features, width), nn.ReLU(), nn.Linear(width, n_actions)
-            )
+        self.head = nn.Sequential(
+            nn.Linear(n_features, width), nn.ReLU(), nn.Linear(width, n_actions)
+        )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values ``(B, n_actions)`` of a ``uint8`` or float batch ``(B, stack, H, W)``."""
@@ -109,11 +69,9 @@ class PaperQNetwork(_FrameQNetwork):
         ``(stack, height, width)``; the paper's is ``(4, 80, 80)``.
     n_actions : int
         Number of discrete actions (5).
-    dueling : bool, default False
-        Split the 512-unit head into value and advantage streams (:class:`DuelingHead`).
     """
 
-    def __init__(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
+    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
         super().__init__()
         channels = int(obs_shape[0])
         self.features = nn.Sequential(
@@ -126,7 +84,7 @@ class PaperQNetwork(_FrameQNetwork):
             nn.ReLU(),
             nn.Flatten(),
         )
-        self._add_head(obs_shape, n_actions, dueling)
+        self._add_head(obs_shape, n_actions)
 
 
 class NatureQNetwork(_FrameQNetwork):
@@ -141,11 +99,9 @@ class NatureQNetwork(_FrameQNetwork):
         ``(stack, height, width)``.
     n_actions : int
         Number of discrete actions.
-    dueling : bool, default False
-        Split the 512-unit head into value and advantage streams (:class:`DuelingHead`).
     """
 
-    def __init__(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
+    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
         super().__init__()
         self.features = nn.Sequential(
             nn.Conv2d(int(obs_shape[0]), 32, kernel_size=8, stride=4),
@@ -156,7 +112,7 @@ class NatureQNetwork(_FrameQNetwork):
             nn.ReLU(),
             nn.Flatten(),
         )
-        self._add_head(obs_shape, n_actions, dueling)
+        self._add_head(obs_shape, n_actions)
 
 
 class SmallQNetwork(_FrameQNetwork):
@@ -174,11 +130,9 @@ class SmallQNetwork(_FrameQNetwork):
         ``(stack, height, width)``.
     n_actions : int
         Number of discrete actions.
-    dueling : bool, default False
-        Split the 256-unit head into value and advantage streams (:class:`DuelingHead`).
     """
 
-    def __init__(self, obs_shape: Sequence[int], n_actions: int, dueling: bool = False) -> None:
+    def __init__(self, obs_shape: Sequence[int], n_actions: int) -> None:
         super().__init__()
         self.features = nn.Sequential(
             nn.Conv2d(int(obs_shape[0]), 16, kernel_size=8, stride=4),
@@ -187,7 +141,7 @@ class SmallQNetwork(_FrameQNetwork):
             nn.ReLU(),
             nn.Flatten(),
         )
-        self._add_head(obs_shape, n_actions, dueling, width=256)
+        self._add_head(obs_shape, n_actions, width=256)
 
 
 class MLPQNetwork(nn.Module):
@@ -201,14 +155,6 @@ class MLPQNetwork(nn.Module):
         Number of discrete actions.
     hidden_sizes : sequence of int, default (256, 256)
         Widths of the hidden layers, each followed by a ReLU.
-    delta_scale : float, default 0.0
-        If > 0 and the input is a stack ``(stack, D)``, the differences of consecutive stacked
-        vectors, times this factor, are fed too: a 1° turn of the polar body changes its cos/sin
-        by ≈ 0.017, too little next to the vectors themselves for the network to notice whether
-        the cell is turning; times 50 it is ≈ 0.9.
-    dueling : bool, default False
-        Replace the output layer by value and advantage layers on the last hidden layer
-        (:class:`DuelingHead`).
     """
 
     def __init__(
@@ -216,30 +162,19 @@ class MLPQNetwork(nn.Module):
         obs_shape: Sequence[int],
         n_actions: int,
         hidden_sizes: Sequence[int] = (256, 256),
-        delta_scale: float = 0.0,
-        dueling: bool = False,
     ) -> None:
         super().__init__()
-        shape = tuple(int(s) for s in obs_shape)
-        self.delta_scale = float(delta_scale) if len(shape) == 2 and shape[0] > 1 else 0.0
-        width = math.prod(shape)
-        if self.delta_scale > 0.0:
-            width += (shape[0] - 1) * shape[1]
+        width = math.prod(int(s) for s in obs_shape)
         layers: list[nn.Module] = [nn.Flatten()]  # (a no-op on flat input; keeps the keys)
         for h in hidden_sizes:
             layers += [nn.Linear(width, int(h)), nn.ReLU()]
             width = int(h)
-        layers.append(DuelingHead(width, n_actions) if dueling else nn.Linear(width, n_actions))
+        layers.append(nn.Linear(width, n_actions))
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values ``(B, n_actions)`` of a float batch ``(B, *obs_shape)``."""
-        x = obs.float()
-        flat = x.flatten(1)
-        if self.delta_scale > 0.0:
-            deltas = (x[:, 1:] - x[:, :-1]).flatten(1) * self.delta_scale
-            flat = torch.cat((flat, deltas), dim=1)
-        return self.net(flat)
+        return self.net(obs.float().flatten(1))
 
 
 def _numpy_layers(module: nn.Module) -> Callable[[np.ndarray], np.ndarray] | None:
@@ -264,16 +199,6 @@ def _numpy_layers(module: nn.Module) -> Callable[[np.ndarray], np.ndarray] | Non
             return x
 
         return run
-    if isinstance(module, DuelingHead):
-        value, advantage = _numpy_layers(module.value), _numpy_layers(module.advantage)
-        if value is None or advantage is None:
-            return None
-
-        def dueling(x: np.ndarray) -> np.ndarray:
-            adv = advantage(x)
-            return value(x) + adv - adv.mean(axis=1, keepdims=True)
-
-        return dueling
     return None
 
 
@@ -311,29 +236,17 @@ def numpy_forward(net: nn.Module) -> Callable[[np.ndarray], np.ndarray] | None:
     body = _numpy_layers(net.net)
     if body is None:
         return None
-    delta = np.float32(net.delta_scale)
 
     def forward(obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float32)
-        flat = x.reshape(1, -1)
-        if delta > 0.0:
-            deltas = ((x[1:] - x[:-1]) * delta).reshape(1, -1)
-            flat = np.concatenate((flat, deltas), axis=1)
-        return body(flat)[0]
+        return body(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0]
 
     return forward
 
 
 NETWORKS: dict[str, Callable[..., nn.Module]] = {
-    "paper": lambda obs_shape, n_actions, dueling=False, **_: PaperQNetwork(
-        obs_shape, n_actions, dueling
-    ),
-    "nature": lambda obs_shape, n_actions, dueling=False, **_: NatureQNetwork(
-        obs_shape, n_actions, dueling
-    ),
-    "small": lambda obs_shape, n_actions, dueling=False, **_: SmallQNetwork(
-        obs_shape, n_actions, dueling
-    ),
+    "paper": lambda obs_shape, n_actions, **_: PaperQNetwork(obs_shape, n_actions),
+    "nature": lambda obs_shape, n_actions, **_: NatureQNetwork(obs_shape, n_actions),
+    "small": lambda obs_shape, n_actions, **_: SmallQNetwork(obs_shape, n_actions),
     "mlp": MLPQNetwork,
 }
 """Network builders by name: ``paper`` (Fig. 4), ``nature`` (Nature DQN), ``small`` (the 2013
@@ -372,8 +285,6 @@ def make_network(
     obs_shape: Sequence[int],
     n_actions: int,
     hidden_sizes: Sequence[int] = (256, 256),
-    delta_scale: float = 0.0,
-    dueling: bool = False,
 ) -> nn.Module:
     """Build a Q-network by name.
 
@@ -387,11 +298,6 @@ def make_network(
         Number of actions.
     hidden_sizes : sequence of int, default (256, 256)
         Hidden widths of the MLP (ignored by the CNNs).
-    delta_scale : float, default 0.0
-        The MLP's weight of the differences between stacked vectors (0: not fed; ignored by
-        the CNNs).
-    dueling : bool, default False
-        Value and advantage streams (:class:`DuelingHead`) instead of one output layer.
 
     Returns
     -------
@@ -411,10 +317,4 @@ def make_network(
             f"{tuple(obs_shape)}: use network = 'mlp' for obs_mode = 'state'"
         )
     shape = tuple(int(s) for s in obs_shape)
-    return NETWORKS[name](
-        shape,
-        int(n_actions),
-        hidden_sizes=hidden_sizes,
-        delta_scale=delta_scale,
-        dueling=bool(dueling),
-    )
+    return NETWORKS[name](shape, int(n_actions), hidden_sizes=hidden_sizes)

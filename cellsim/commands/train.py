@@ -11,32 +11,38 @@ Train the paper's DQN agent in two steps. Step 1 trains the Q-network on demonst
 CellRotation-v0 (ε-greedy), every batch keeping a share of demonstrations (paper: 64 per batch,
 40% demonstrations).
 
-Presets: 'paper' is the paper's settings (4×80×80 pixels, Fig. 4 network, 1,000,000 step-1
-updates, 9,000 episodes, replay 50,000, ε 0.2 → 0.0001 over 200,000 frames; many hours on a
-CPU); 'fast' is a shorter set tuned on a 2-core CPU: a 10-minute budget with --obs state (99.2%
-success on average over 5 seeds there), 60 minutes with pixels (wall-clock, all steps included;
-90.7% on one seed). With pixels, 'fast' adds a step 0 before step 1: a CNN is fitted to read the
-state vector from the demonstrations' frames (state_estimator), and the agent learns on its
-estimates; the frames stay all it sees. Any parameter can be changed with --set key=value
-(repeatable) or a TOML file (--config); --help-params lists them all with units and the paper's
-values.
+Recipes (--recipe): 'paper' is the paper's settings (4×80×80 pixels, Fig. 4 network, 1,000,000
+step-1 updates, 9,000 episodes, replay 50,000, ε 0.2 → 0.0001 over 200,000 frames; many hours
+on a CPU); 'fast' is a shorter set tuned on a 2-core CPU: 3,000 step-1 updates and 440,000
+step-2 env steps (≈ 58,000 updates); with pixels it adds a step 0 of 10,000 updates that fits
+a CNN to read the state vector from the demonstrations' frames (state_estimator), and the agent
+learns on its estimates, the frames staying all it sees. 'gentle' is the fast state recipe
+learning from the noisy expert with a force budget (it presses less than its demonstrator).
+Budgets are counts, never time: the same settings and seed give the same weights on any
+machine. Training first prints its plan and how long it expects to take here; --minutes caps
+the wall time (and warns if that would end the run before step 2). --preset names the species
+of the cells (cellsim/presets), as in the other commands. Any parameter can be changed with
+--set key=value (repeatable) or a TOML file (--config); --help-params lists them all.
 
 Writes into --out: model.pt (checkpoint: network, config, env spec, the state estimator if any;
 also what --resume needs), best.pt (the network of the best greedy evaluation on held-out
-episodes, when eval_interval_episodes > 0 as in the fast preset: the one to deploy), replay.npz,
+episodes, when eval_interval_episodes > 0 as in the fast recipe: the one to deploy), replay.npz,
 episodes.csv, losses.csv and evaluations.csv (metrics), estimator.json (step 0's errors on
-held-out frames, with pixels and 'fast'), levels.json (human and random levels for `cellsim
-plot`), config.json, summary.json, demos.npz (when recorded here), and tb/ with --tensorboard.
-Without --demos, demonstrations are first recorded with the preset's demo_policy (fast: the
-probing expert, which like the agent does not see the mechanics)."""
+held-out frames), levels.json (human and random levels for `cellsim plot`), config.json,
+summary.json, demos.npz (when recorded here), and tb/ with --tensorboard. Without --demos,
+demonstrations are first recorded with the recipe's demo_policy (fast: the probing expert,
+which like the agent does not see the mechanics)."""
 
 EPILOG = """\
 examples:
-  cellsim train --preset fast --obs state --out runs/state
-  cellsim train --preset fast --obs pixels --demos demos.npz --out runs/pixels --seed 1
-  cellsim train --preset fast --obs state --variant dqn --out runs/plain-dqn
+  cellsim train --recipe fast --obs state --out runs/state
+  cellsim train --recipe fast --obs pixels --demos demos.npz --out runs/pixels --seed 1
+  cellsim train --recipe fast --obs state --preset mouse --out runs/mouse
+  cellsim train --recipe fast --obs state --variant dqn --out runs/plain-dqn --minutes 5
   cellsim train --out runs/state --resume          (continue a killed run)
-  cellsim train --preset fast --obs state --set double_dqn=false --set n_step=1 --out runs/x"""
+  cellsim train --recipe fast --obs state --seeds 0:5 --workers 2 --out runs/seeds
+  cellsim train --recipe fast --seeds 0:20 --backend ray --address auto --out /shared/runs
+  cellsim train --recipe fast --obs state --set double_dqn=false --set n_step=1 --out runs/x"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,13 +56,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", metavar="DIR", help="run directory (created)")
     p.add_argument(
-        "--preset", choices=("paper", "fast"), default="fast", help="settings (default: fast)"
+        "--recipe",
+        choices=("paper", "fast", "gentle"),
+        default="fast",
+        help="training settings (default: fast)",
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="SPECIES",
+        help="species preset of the cells: name or TOML file (default: porcine, the paper)",
     )
     p.add_argument(
         "--obs",
         choices=("pixels", "state"),
-        default="pixels",
-        help="observation: stacked 80×80 frames (the paper's) or state vector (default: pixels)",
+        default="state",
+        help="observation: state vector or stacked 80×80 frames, the paper's (default: state)",
+    )
+    p.add_argument(
+        "--minutes",
+        type=float,
+        default=None,
+        metavar="M",
+        help="cap on the run's wall time in minutes (default: none; the budgets are counts)",
     )
     p.add_argument(
         "--demos",
@@ -70,6 +92,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(plain DQN); default: the preset's (both)",
     )
     p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
+    p.add_argument(
+        "--seeds",
+        metavar="A:B|A,B,...",
+        help="train these seeds side by side into DIR/seed-S and write one report"
+        " (DIR/seeds.json, DIR/seeds.md): mean and IQM with 95%% bootstrap intervals",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="with --seeds: processes here, or Ray tasks (cellsim[distributed]) (default: local)",
+    )
+    p.add_argument(
+        "--workers", type=int, help="with --seeds: seeds at a time (default: local 1, ray: all)"
+    )
+    p.add_argument("--address", help="with --seeds --backend ray: a running cluster's address")
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=1000,
+        help="with --seeds: evaluation episodes of each seed's best.pt (default: 1000)",
+    )
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=7,
+        help="with --seeds: evaluation seed, the same for every seed (default: 7, never used"
+        " in tuning)",
+    )
     p.add_argument("--config", metavar="TOML", help="TOML file of parameters (a [train] table)")
     p.add_argument(
         "--set",
@@ -104,24 +155,34 @@ def run(args: argparse.Namespace) -> int:
     from cellsim.errors import CellsimError
 
     if args.help_params:
-        from agents.dqn.config import TrainConfig
+        from agents.dqn.config import TrainConfig, preset
 
-        print("training parameters (--set KEY=VALUE; defaults are the 'paper' preset's):")
-        print(TrainConfig.describe())
+        print(
+            f"training parameters (--set KEY=VALUE), with their values in --recipe {args.recipe}"
+            f" --obs {args.obs}:"
+        )
+        print(TrainConfig.describe(preset(args.recipe, args.obs)))
         return 0
     if not args.out:
         raise CellsimError("--out DIR is required")
+    _check_recipe_flags(args)
     from agents.dqn.config import build_config
     from agents.dqn.train import train
 
-    cfg = build_config(args.preset, args.obs, args.config, _overrides(args))
+    try:
+        cfg = build_config(args.recipe, args.obs, args.config, _overrides(args))
+    except ValueError as exc:
+        raise CellsimError(str(exc)) from None
     out = Path(args.out)
-    _check_out(out, args.resume)
     verbose = not args.quiet
 
     def say(msg: str) -> None:
         if verbose:
             print(msg, file=sys.stderr, flush=True)
+
+    if args.seeds is not None:
+        return _run_seeds(args, cfg, out, say)
+    _check_out(out, args.resume)
 
     result = train(
         cfg,
@@ -131,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
         progress=verbose and sys.stderr.isatty(),
         tensorboard=args.tensorboard,
         log=say,
+        max_minutes=args.minutes,
     )
     if args.json:
         print(json.dumps(result.summary, indent=2))
@@ -139,12 +201,74 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_seeds(args: argparse.Namespace, cfg: Any, out: Any, say: Any) -> int:
+    """``--seeds``: every seed trained and evaluated on a sweep backend, then one report."""
+    import json
+
+    import numpy as np
+
+    from cellsim.errors import CellsimError
+    from cellsim.fileio import atomic_path
+    from cellsim.sweep.backends import make_backend
+    from cellsim.sweep.seeds import SeedsTask, parse_seeds, report_table, seed_report
+    from cellsim.sweep.spec import Cell
+
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        raise CellsimError(str(exc)) from None
+    if args.seed is not None or args.resume:
+        raise CellsimError("--seeds trains several seeds: drop --seed and --resume (a rerun of"
+                           " the same command resumes the seeds that did not finish)")  # fmt: skip
+    if args.eval_episodes < 1 or args.eval_seed < 0:
+        raise CellsimError("--eval-episodes must be ≥ 1 and --eval-seed ≥ 0")
+    backend = make_backend(args.backend, args.workers, args.address)
+    out.mkdir(parents=True, exist_ok=True)
+    demos = _demos(args, cfg, out, say)
+    task = SeedsTask(cfg, str(out), None if demos is None else str(demos),
+                     args.eval_episodes, args.eval_seed, args.minutes)  # fmt: skip
+    say(f"training seeds {', '.join(map(str, seeds))} on {args.backend} into {out}/seed-S")
+    rows = []
+    for cell, found in backend.run(task, [Cell(i, {}, s) for i, s in enumerate(seeds)]):
+        rows += found
+        say(f"seed {cell.seed}: success {found[0]['success_rate']:.1%}")
+    report = seed_report(rows, np.random.default_rng(0))
+    report.update(eval_episodes=args.eval_episodes, eval_seed=args.eval_seed)
+    table = report_table(report)
+    with atomic_path(out / "seeds.json") as tmp:
+        tmp.write_text(json.dumps(report, indent=2), encoding="utf-8")
+    with atomic_path(out / "seeds.md") as tmp:
+        tmp.write_text(table + "\n", encoding="utf-8")
+    print(json.dumps(report) if args.json else table)
+    return 0
+
+
+def _check_recipe_flags(args: argparse.Namespace) -> None:
+    """Refuse the old ``--preset paper|fast`` and a non-positive ``--minutes``."""
+    from agents.dqn.config import PRESETS
+    from cellsim.errors import CellsimError
+
+    if args.preset in PRESETS:
+        raise CellsimError(
+            f"--preset {args.preset}: --preset names the species of the cells (porcine, human,"
+            f" mouse or a TOML file), as in the other commands; the training settings are"
+            f" --recipe {args.preset}"
+        )
+    if args.minutes is not None and not args.minutes > 0:
+        raise CellsimError(f"--minutes {args.minutes:g}: must be > 0")
+
+
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
     """The ``--set`` overrides plus those that ``--variant`` and ``--seed`` imply."""
     from agents.dqn.config import VARIANTS, parse_overrides
     from cellsim.errors import CellsimError
 
     overrides: dict[str, object] = dict(parse_overrides(args.overrides))
+    if args.preset is not None:
+        from cellsim.params import load_preset
+
+        load_preset(args.preset)  # an unknown species is refused before anything is written
+        overrides["species"] = args.preset
     if args.variant is not None:
         overrides["prior_step1"], overrides["prior_step2"] = VARIANTS[args.variant]
     if args.seed is not None:
@@ -171,7 +295,7 @@ def _demos(args: argparse.Namespace, cfg: Any, out: Any, say: Any) -> Any:
     from cellsim.errors import CellsimError
 
     demos = Path(args.demos) if args.demos else None
-    if demos is not None and not demos.is_file():
+    if demos is not None and not demos.exists():
         raise CellsimError(f"--demos {demos}: file not found")
     if demos is None and (out / "demos.npz").is_file():
         demos = out / "demos.npz"  # recorded by an earlier, interrupted invocation
@@ -184,8 +308,6 @@ def _demos(args: argparse.Namespace, cfg: Any, out: Any, say: Any) -> Any:
 
 def _report(args: argparse.Namespace, cfg: Any, out: Any, result: Any) -> None:
     """The lines printed at the end of a run without ``--json``."""
-    from agents.dqn.config import budget_hint
-
     s = result.summary
     rate = s.get("last_100_success_rate")
     shown = "n/a" if rate is None else f"{rate:.0%}"
@@ -195,9 +317,11 @@ def _report(args: argparse.Namespace, cfg: Any, out: Any, result: Any) -> None:
     print(f"metrics:    {out / 'episodes.csv'}, {out / 'losses.csv'}")
     print(f"success rate over the last 100 training episodes: {shown}")
     print(f"evaluate with: cellsim evaluate --policy {result.policy_path} --episodes 1000")
-    hint = budget_hint(args.preset, args.obs, s, cfg.time_limit_min)
-    if hint:
-        print(f"note: {hint}")
+    if s.get("stopped_by_time_limit"):
+        print(
+            f"note: --minutes stopped the run before its budget ({s['counters']['updates']:,}"
+            " updates): continue it with cellsim train --out DIR --resume"
+        )
 
 
 def _best_what(s: dict[str, Any]) -> str:
@@ -236,7 +360,11 @@ def _record_demos(cfg: Any, out: Any, quiet: bool) -> None:
         cfg.demo_policy,
         cfg.demo_episodes,
         DEMO_SEED_OFFSET + cfg.seed,
-        {"randomize": cfg.randomize, "max_episode_steps": cfg.max_episode_steps},
+        {
+            "randomize": cfg.randomize,
+            "max_episode_steps": cfg.max_episode_steps,
+            **({"preset": cfg.species} if cfg.species != "porcine" else {}),
+        },
         progress=not quiet and sys.stderr.isatty(),
     )
     save_demos(ds, out)

@@ -88,7 +88,7 @@ class SeedsTask:
         return ("cellsim.sweep.seeds", "agents.dqn.train", "agents.evaluate")
 
     def run(self, cell: Cell) -> list[dict[str, Any]]:
-        """Train seed ``cell.seed``, evaluate its ``best.pt``; one row of the report."""
+        """Train seed ``cell.seed`` (resuming its run if one is there), evaluate ``best.pt``."""
         import torch
 
         from agents.dqn.train import train
@@ -100,6 +100,7 @@ class SeedsTask:
             self.config.replace(seed=cell.seed),
             out,
             demos=self.demos,
+            resume=(out / "model.pt").is_file(),  # a rerun goes on where an interrupted one was
             max_minutes=self.max_minutes,
         )
         summary = evaluate(str(result.policy_path), self.eval_episodes, self.eval_seed).summary()
@@ -111,9 +112,14 @@ class SeedsTask:
                 "run": str(out),
                 "updates": int(counters.get("updates", 0)),
                 "env_steps": int(counters.get("env_steps", 0)),
-                **{k: float(summary[k]) for k in REPORT_METRICS},
+                **{k: _number(summary[k]) for k in REPORT_METRICS},
             }
         ]
+
+
+def _number(value: Any) -> float | None:
+    """A metric as a float; None stays None (the force of a seed without a success)."""
+    return None if value is None else float(value)
 
 
 def _iqm(values: np.ndarray) -> np.ndarray:
@@ -146,17 +152,28 @@ def seed_report(
     """
     ordered = sorted(rows, key=lambda r: r["seed"])
     report: dict[str, Any] = {"seeds": ordered}
-    picks = rng.integers(0, len(ordered), size=(samples, len(ordered)))
     for key in REPORT_METRICS:
-        values = np.array([float(r[key]) for r in ordered])
-        boot = values[picks]
-        report[key] = {
-            "mean": float(values.mean()),
-            "mean_ci95": [float(v) for v in np.percentile(boot.mean(axis=1), [2.5, 97.5])],
-            "iqm": float(_iqm(values)),
-            "iqm_ci95": [float(v) for v in np.percentile(_iqm(boot), [2.5, 97.5])],
-        }
+        report[key] = _aggregate([r[key] for r in ordered if r[key] is not None], rng, samples)
     return report
+
+
+def _aggregate(values: Sequence[float], rng: np.random.Generator, samples: int) -> dict[str, Any]:
+    """Mean and IQM of the seeds that have the metric, each with its 95 % bootstrap interval.
+
+    ``seeds`` says how many that is; with none (no seed had a success to measure a force on)
+    every statistic is None.
+    """
+    if not values:
+        return {"seeds": 0, "mean": None, "mean_ci95": None, "iqm": None, "iqm_ci95": None}
+    x = np.asarray(values, dtype=float)
+    boot = x[rng.integers(0, len(x), size=(samples, len(x)))]
+    return {
+        "seeds": len(x),
+        "mean": float(x.mean()),
+        "mean_ci95": [float(v) for v in np.percentile(boot.mean(axis=1), [2.5, 97.5])],
+        "iqm": float(_iqm(x)),
+        "iqm_ci95": [float(v) for v in np.percentile(_iqm(boot), [2.5, 97.5])],
+    }
 
 
 def report_table(report: dict[str, Any]) -> str:
@@ -165,14 +182,15 @@ def report_table(report: dict[str, Any]) -> str:
     lines = [head, "|---:|---:|---:|---:|---:|"]
     for r in report["seeds"]:
         win, lost = 100 * r["success_rate"], 100 * r["out_of_sight_rate"]
-        force = 1e6 * r["mean_total_force_n"]
-        lines.append(
-            f"| {r['seed']} | {win:.1f} % | {lost:.1f} % | {force:.1f} | {r['updates']:,} |"
-        )
+        force = "–" if r["mean_total_force_n"] is None else f"{1e6 * r['mean_total_force_n']:.1f}"
+        lines.append(f"| {r['seed']} | {win:.1f} % | {lost:.1f} % | {force} | {r['updates']:,} |")
     for stat in ("mean", "iqm"):
         cells = []
         for key, scale, unit in zip(REPORT_METRICS, (100, 100, 1e6), (" %", " %", ""), strict=True):
             m = report[key]
+            if m[stat] is None:
+                cells.append("–")
+                continue
             lo, hi = (scale * v for v in m[f"{stat}_ci95"])
             cells.append(f"{scale * m[stat]:.1f}{unit} [{lo:.1f}, {hi:.1f}]")
         lines.append(f"| {stat.upper() if stat == 'iqm' else stat} | {' | '.join(cells)} | |")

@@ -22,7 +22,6 @@ TINY = [
     "--set", "learning_starts=50",
     "--set", "log_interval=10",
     "--set", "random_level_episodes=2",
-    "--set", "time_limit_min=0",
     "--set", "buffer_size=5000",
     "--set", "eval_episodes=3",
 ]  # fmt: skip
@@ -52,7 +51,7 @@ def demos(tmp_path_factory):
 def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
     out = tmp_path / "run"
     res = cellsim(
-        "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--quiet", "--json",
+        "train", "--recipe", "fast", "--obs", "state", "--out", str(out), "--quiet", "--json",
         *TINY, "--set", "demo_episodes=3", "--set", "pretrain_updates=30",
         "--set", "train_env_steps=1000", "--set", "train_frequency=8",
     )  # fmt: skip
@@ -100,7 +99,7 @@ def test_smoke_train_records_demos_then_plot_and_evaluate(tmp_path):
 def test_resume_after_kill_continues_from_the_last_checkpoint(tmp_path, demos):
     out = tmp_path / "run"
     args = [
-        "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--quiet",
+        "train", "--recipe", "fast", "--obs", "state", "--out", str(out), "--quiet",
         "--demos", str(demos), *TINY, "--set", "pretrain_updates=50",
         "--set", "train_env_steps=800", "--set", "train_frequency=2",
         "--set", "checkpoint_interval=100",
@@ -141,6 +140,10 @@ def test_resume_after_kill_continues_from_the_last_checkpoint(tmp_path, demos):
         (["--set", "batch_size=0"], "batch_size"),
         (["--demos", "missing.npz"], "not found"),
         (["--obs", "state", "--set", "network=paper"], "network"),
+        (["--preset", "fast"], "--recipe fast"),
+        (["--preset", "martian"], "martian"),
+        (["--minutes", "0"], "--minutes 0: must be > 0"),
+        (["--set", "ema_tau=0.1"], "ema_tau was removed"),
     ],
 )
 def test_bad_input_is_one_line(tmp_path, capsys, extra, message):
@@ -169,12 +172,15 @@ def test_help_params_lists_the_parameters(capsys):
     assert main(["train", "--help-params"]) == 0
     out = capsys.readouterr().out
     assert "demo_fraction" in out and "epsilon_anneal_frames" in out
+    # the values shown are the selected recipe's, not the paper's
+    assert main(["train", "--help-params", "--recipe", "fast", "--obs", "state"]) == 0
+    assert "train_env_steps (440000)" in capsys.readouterr().out
 
 
 def test_train_names_the_ensembles_members(tmp_path, demos, capsys):
     out = tmp_path / "run"
     code = main([
-        "train", "--preset", "fast", "--obs", "state", "--out", str(out), "--demos", str(demos),
+        "train", "--recipe", "fast", "--obs", "state", "--out", str(out), "--demos", str(demos),
         "--quiet", *TINY, "--set", "pretrain_updates=20", "--set", "train_env_steps=600",
         "--set", "max_episode_steps=100", "--set", "eval_interval_episodes=1",
         "--set", "ensemble_size=2",
@@ -189,3 +195,41 @@ def test_train_names_the_ensembles_members(tmp_path, demos, capsys):
         f" best-evaluated after training episode(s) {other};"
     ) in printed
     assert len(load_checkpoint(out / "best.pt")["ensemble"]) == 2
+
+
+@pytest.mark.parametrize("content", [b"hello, not an archive\n", b"PK\x03\x04 truncated"])
+def test_unreadable_demos_leave_no_run_folder_and_no_pickle_advice(tmp_path, capsys, content):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(content)
+    out = tmp_path / "run"
+    code = main(["train", "--out", str(out), "--demos", str(bad), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err and "not a" in err and "pickle" not in err
+    assert not out.exists()
+
+
+def test_train_prints_its_plan_and_warns_when_the_cap_ends_it_before_step_2(tmp_path, demos,
+                                                                          capsys):  # fmt: skip
+    out = tmp_path / "run"
+    code = main([
+        "train", "--recipe", "fast", "--demos", str(demos), "--out", str(out), *TINY,
+        "--set", "pretrain_updates=100000", "--set", "train_env_steps=200", "--minutes", "0.05",
+    ])  # fmt: skip
+    assert code == 0
+    err = capsys.readouterr().err
+    assert "plan: step 1: 100,000 updates" in err and "expected duration" in err
+    assert "WARNING: the wall-clock cap" in err and "before step 2" in err
+    assert load_checkpoint(out / "model.pt")["counters"]["phase"] == "done"
+
+
+def test_demos_without_what_the_recipe_needs_leave_no_run_folder(tmp_path, demos, capsys):
+    from agents.demos import DEMOS_FORMAT
+    from agents.dqn.demonstrations import load_demo_arrays
+
+    old = {k: v for k, v in load_demo_arrays(demos).items() if k != "force_n"}
+    np.savez(tmp_path / "old.npz", format=np.array(DEMOS_FORMAT), stack=1, policy="x", **old)
+    out = tmp_path / "run"
+    code = main(["train", "--out", str(out), "--demos", str(tmp_path / "old.npz"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "lack the per-step force_n" in err and "\n" not in err
+    assert not out.exists()

@@ -44,6 +44,18 @@ def test_one_seed_has_a_point_interval():
     assert rep["success_rate"]["mean_ci95"] == [0.7, 0.7]
 
 
+def test_seeds_without_a_force_are_left_out_of_its_statistics():
+    rows = [row(0, 0.0, force=None), row(1, 0.5, force=2e-6), row(2, 1.0, force=4e-6)]
+    rep = seed_report(rows, np.random.default_rng(0))
+    assert rep["mean_total_force_n"]["seeds"] == 2
+    assert rep["mean_total_force_n"]["mean"] == pytest.approx(3e-6)
+    assert rep["success_rate"]["seeds"] == 3
+    assert "| 0 | 0.0 % | 0.0 % | – |" in report_table(rep)
+    none = seed_report([row(0, 0.0, force=None)], np.random.default_rng(0))
+    assert none["mean_total_force_n"]["mean"] is None
+    assert report_table(none).splitlines()[-1].count("–") == 1
+
+
 def tiny_task(tmp_path, demos):
     from agents.dqn.config import preset
 
@@ -83,3 +95,29 @@ def test_local_and_ray_backends_give_the_same_report(tmp_path, demos):
     # two training seeds are two different agents
     w0 = (tmp_path / "local" / "runs" / "seed-0" / "model.pt").read_bytes()
     assert w0 != (tmp_path / "local" / "runs" / "seed-1" / "model.pt").read_bytes()
+
+
+@pytest.mark.slow
+def test_train_seeds_command_writes_one_report_and_resumes(tmp_path, demos, capsys):
+    import json
+
+    from cellsim.cli import main
+
+    out = tmp_path / "seeds"
+    argv = ["train", "--recipe", "fast", "--obs", "state", "--demos", str(demos), "--quiet",
+            "--out", str(out), "--seeds", "3,4", "--workers", "2", "--eval-episodes", "2",
+            "--set", "pretrain_updates=20", "--set", "train_env_steps=200",
+            "--set", "learning_starts=50", "--set", "hidden_sizes=32,32",
+            "--set", "eval_episodes=2", "--set", "random_level_episodes=1"]  # fmt: skip
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [r["seed"] for r in report["seeds"]] == [3, 4]
+    assert json.loads((out / "seeds.json").read_text()) == report
+    assert "IQM" in (out / "seeds.md").read_text()
+    first = (out / "seed-3" / "model.pt").read_bytes()
+    # the same command again resumes the finished runs: nothing retrained, the same report
+    assert main(argv) == 0
+    assert (out / "seed-3" / "model.pt").read_bytes() == first
+    assert json.loads((out / "seeds.json").read_text())["seeds"] == report["seeds"]
+    assert main([*argv, "--seed", "1"]) == 2
+    assert "drop --seed" in capsys.readouterr().err

@@ -12,14 +12,12 @@ from cellsim.env import STATE_FIELDS
 from cellsim.errors import CellsimError
 
 
-def _save(path, obs_mode="state", fields=None, dueling=False):
-    cfg = preset("fast", obs_mode).replace(
-        hidden_sizes=(16, 16), dueling=dueling, stroke_memory=False
-    )
+def _save(path, obs_mode="state", fields=None):
+    cfg = preset("fast", obs_mode).replace(hidden_sizes=(16, 16), stroke_memory=False)
     fields = len(STATE_FIELDS) if fields is None else fields
     shape = (cfg.stack, fields) if obs_mode == "state" else (4, 80, 80)
     torch.manual_seed(0)
-    net = make_network(cfg.network, shape, 5, hidden_sizes=cfg.hidden_sizes, dueling=dueling)
+    net = make_network(cfg.network, shape, 5, hidden_sizes=cfg.hidden_sizes)
     save_checkpoint(
         path,
         {
@@ -37,12 +35,10 @@ def cfg_stack(obs_mode):
     return preset("fast", obs_mode).stack
 
 
-@pytest.mark.parametrize(
-    "obs_mode, dueling", [("state", False), ("pixels", False), ("state", True)]
-)
-def test_round_trip_gives_the_same_greedy_policy(tmp_path, obs_mode, dueling):
+@pytest.mark.parametrize("obs_mode", ["state", "pixels"])
+def test_round_trip_gives_the_same_greedy_policy(tmp_path, obs_mode):
     path = tmp_path / "model.pt"
-    net, shape = _save(path, obs_mode, dueling=dueling)
+    net, shape = _save(path, obs_mode)
     rng = np.random.default_rng(0)
     if obs_mode == "state":
         obs = rng.normal(size=(20, *shape)).astype(np.float32)

@@ -3,10 +3,8 @@ from __future__ import annotations
 import pytest
 
 from agents.dqn.config import (
-    TUNED_UPDATES,
     VARIANTS,
     TrainConfig,
-    budget_hint,
     build_config,
     load_toml,
     parse_overrides,
@@ -14,7 +12,6 @@ from agents.dqn.config import (
     resolve_threads,
 )
 from cellsim.errors import CellsimError
-from cellsim.task import RewardWeights
 
 
 def test_paper_preset_is_the_paper():
@@ -34,8 +31,16 @@ def test_paper_preset_is_the_paper():
     assert preset("fast", "state").exit_penalty == 20.0
 
 
-@pytest.mark.parametrize("name", ["paper", "fast"])
-@pytest.mark.parametrize("obs", ["pixels", "state"])
+@pytest.mark.parametrize(
+    ("name", "obs"),
+    [
+        ("paper", "pixels"),
+        ("paper", "state"),
+        ("fast", "pixels"),
+        ("fast", "state"),
+        ("gentle", "state"),
+    ],
+)
 def test_presets_are_valid_for_both_observations(name, obs):
     cfg = preset(name, obs)
     assert cfg.obs_mode == obs
@@ -67,17 +72,6 @@ def test_overrides_are_coerced_and_validated():
         cfg.replace(force_weight_scale=-1)
 
 
-def test_force_weight_scale_changes_only_the_training_env():
-    cfg = preset("paper", "state")
-    assert cfg.force_weight_scale == 1.0 and "reward_weights" not in cfg.train_env_kwargs()
-    assert preset("fast", "state").force_weight_scale == 10.0
-    scaled = cfg.replace(force_weight_scale=4)
-    weights = scaled.train_env_kwargs()["reward_weights"]
-    assert weights.force_per_n == pytest.approx(4 * RewardWeights().force_per_n)
-    assert weights.rotation_per_rad == RewardWeights().rotation_per_rad
-    assert "reward_weights" not in scaled.env_kwargs()  # evaluations: the paper's reward
-
-
 def test_variants_set_the_prior_flags():
     for name, (s1, s2) in VARIANTS.items():
         cfg = TrainConfig(prior_step1=s1, prior_step2=s2)
@@ -101,40 +95,9 @@ def test_toml_config(tmp_path):
 def test_describe_lists_every_field_with_help():
     text = TrainConfig.describe()
     for name in TrainConfig.__dataclass_fields__:
-        assert f"  {name} (default" in text
-
-
-def _summary(updates: int, by_time: bool = True, threads: int | None = None) -> dict:
-    summary = {"counters": {"updates": updates}, "stopped_by_time_limit": by_time}
-    if threads is not None:
-        summary["torch_threads"] = threads
-    return summary
-
-
-def test_budget_hint_names_the_time_limit_that_buys_the_tuned_updates():
-    tuned = TUNED_UPDATES[("fast", "state")]
-    # half the tuned updates in 10 minutes: 20 minutes (rounded up) would buy them
-    hint = budget_hint("fast", "state", _summary(tuned // 2 - 100), 10.0)
-    assert hint is not None
-    assert "--set time_limit_min=21" in hint
-    assert f"{tuned // 2 - 100:,} updates in 10 min" in hint
-    # close enough to the tuned count, not stopped by the clock, or an untuned preset: no hint
-    assert budget_hint("fast", "state", _summary(int(0.85 * tuned)), 10.0) is None
-    assert budget_hint("fast", "state", _summary(tuned // 2, by_time=False), 10.0) is None
-    assert budget_hint("paper", "state", _summary(100), 10.0) is None
-    assert budget_hint("fast", "pixels", _summary(100), 60.0) is None
-    assert budget_hint("fast", "state", _summary(0), 10.0) is None
-    # a time limit other than the preset's was chosen on purpose
-    assert budget_hint("fast", "state", _summary(100), 0.5) is None
-
-
-def test_budget_hint_names_the_threads_and_suggests_all_cores_when_a_run_used_fewer(monkeypatch):
-    monkeypatch.setenv("OMP_NUM_THREADS", "2")  # this "machine" has 2 cores for the run
-    half = TUNED_UPDATES[("fast", "state")] // 2
-    one = budget_hint("fast", "state", _summary(half, threads=1), 10.0)
-    assert "min on 1 torch thread;" in one and "--set torch_threads=0" in one and "all 2" in one
-    two = budget_hint("fast", "state", _summary(half, threads=2), 10.0)
-    assert "min on 2 torch threads;" in two and "torch_threads" not in two.split(";")[1]
+        assert f"  {name} (" in text
+    fast = TrainConfig.describe(preset("fast", "state"))
+    assert "  obs_mode (state):" in fast and "  obs_mode (pixels):" in text
 
 
 def _fake_cpus(root, cores):
@@ -168,3 +131,51 @@ def test_resolve_threads_counts_physical_cores_of_the_affinity(tmp_path, monkeyp
     assert resolve_threads(0) == 2
     with pytest.raises(ValueError, match=r"torch_threads = -1: must be ≥ 0"):
         TrainConfig(torch_threads=-1)
+
+
+def test_budgets_are_counts_and_the_fast_state_recipe_buys_its_tuned_updates():
+    fast = preset("fast", "state")
+    step2 = (fast.train_env_steps - fast.learning_starts) // fast.train_frequency
+    assert 57_000 <= fast.pretrain_updates + step2 <= 59_000  # ≈ 58,000, as tuned
+    assert preset("fast", "pixels").estimator_updates == 10_000
+    assert preset("gentle", "state").force_budget_fraction == 0.9
+    with pytest.raises(ValueError, match="step 2 needs a budget"):
+        fast.replace(train_env_steps=0)
+    with pytest.raises(ValueError, match="recipe 'gentle' has 'state'"):
+        preset("gentle", "pixels")
+
+
+def test_every_field_declares_its_bounds_and_they_are_checked_alike():
+    from dataclasses import fields
+
+    assert len(fields(TrainConfig)) <= 50
+    for f in fields(TrainConfig):
+        assert f.metadata["help"]
+    with pytest.raises(ValueError, match=r"lr_end_fraction = 0\.0: must be in \(0, 1\]"):
+        TrainConfig(lr_end_fraction=0.0)
+    with pytest.raises(ValueError, match=r"learning_rate = 0\.0: must be > 0"):
+        TrainConfig(learning_rate=0.0)
+    with pytest.raises(ValueError, match=r"hidden_sizes = \(8, 0\): must be ≥ 1"):
+        TrainConfig(hidden_sizes=(8, 0))
+    with pytest.raises(ValueError, match=r"demo_policy = 'me': expected one of expert\|"):
+        TrainConfig(demo_policy="me")
+    with pytest.raises(ValueError, match=r"gamma = nan"):
+        TrainConfig(gamma=float("nan"))
+
+
+def test_removed_parameters_are_named_and_old_configs_load_where_they_were_off():
+    with pytest.raises(
+        ValueError, match=r"^training parameter dueling was removed \(an experiment"
+    ):
+        preset("fast", "state").replace(dueling=True)
+    with pytest.raises(ValueError, match="cellsim train --minutes"):
+        preset("fast", "state").replace(time_limit_min=10)
+    saved = {**preset("fast", "state").to_dict(), "ema_tau": 0.0, "dueling": False}
+    assert TrainConfig.from_dict(saved) == preset("fast", "state")
+    with pytest.raises(ValueError, match=r"ema_tau = 0\.01 was removed"):
+        TrainConfig.from_dict({**saved, "ema_tau": 0.01})
+
+
+def test_the_default_turn_reading_is_the_kept_one_and_one_thread_is_the_default():
+    assert TrainConfig().turn_threshold_deg == 0.4  # the moments, not the classifier
+    assert TrainConfig().torch_threads == 1

@@ -15,10 +15,8 @@ from agents.dqn.estimator import (
     OBS_FIELDS,
     EstimatedObservation,
     EstimatedStateEnv,
-    EstimatorTuner,
     StateEstimator,
     StrokeTracker,
-    VisitedFrames,
     estimated_states,
     fit_estimator,
     frame_moments,
@@ -175,8 +173,8 @@ def test_fit_refuses_demonstrations_it_cannot_learn_from(demo_arrays):
     without = {k: v for k, v in demo_arrays.items() if k != "memory"}
     with pytest.raises(CellsimError, match="stroke memory"):
         fit_estimator(without, rng, max_updates=1)
-    with pytest.raises(ValueError, match="max_updates or time_limit_s"):
-        fit_estimator(demo_arrays, rng)
+    with pytest.raises(ValueError, match="max_updates = 0"):
+        fit_estimator(demo_arrays, rng, max_updates=0)
 
 
 def test_estimate_checks_its_input():
@@ -296,17 +294,12 @@ def test_config_checks_the_estimator_settings():
         preset("fast", "state").replace(state_estimator=True)
     with pytest.raises(ValueError, match=r"network.*needs network = 'mlp'"):
         cfg.replace(network="paper")
-    with pytest.raises(ValueError, match="estimator_time_min"):
-        cfg.replace(estimator_time_min=0.0, estimator_updates=0)
-    with pytest.raises(ValueError, match="step 0 must leave steps 1 and 2 some"):
-        cfg.replace(time_limit_min=10.0)  # step 0 alone takes 12 minutes
-    assert cfg.replace(time_limit_min=10.0, estimator_time_min=2.0).estimator_time_min == 2.0
+    with pytest.raises(ValueError, match=r"estimator_updates = 0: must be ≥ 1"):
+        cfg.replace(estimator_updates=0)
+    with pytest.raises(ValueError, match="estimator_time_min was removed"):
+        cfg.replace(estimator_time_min=12.0)
     with pytest.raises(ValueError, match=r"stack.*at least 2"):
         cfg.replace(stack=1)
-    with pytest.raises(ValueError, match=r"estimator_tune_interval.*needs state_estimator"):
-        preset("fast", "state").replace(estimator_tune_interval=64)
-    with pytest.raises(ValueError, match=r"estimator_tune_batch_size.*≥ 2"):
-        cfg.replace(estimator_tune_batch_size=1)
     assert cfg.turn_threshold_deg == 0.4
     with pytest.raises(ValueError, match=r"turn_threshold_deg.*≥ 0"):
         cfg.replace(turn_threshold_deg=-1.0)
@@ -379,89 +372,11 @@ def test_state_vector_is_the_state_observation_whatever_the_obs_mode():
         obs, *_ = state.step(action)
 
 
-def test_visited_frames_carry_the_labels_the_demonstrations_would():
-    """The recording wrapper labels each frame stack with its true state and turn, as demos do."""
-    est = StateEstimator(4).eval()
-    visited = VisitedFrames(capacity=2000, stack=4, every=1)
-    env = EstimatedStateEnv(cellsim.make_env(stack=4, obs_mode="pixels"), est, 4, visited=visited)
-    raw = cellsim.make_env(stack=4, obs_mode="pixels")
-    truth = cellsim.make_env(stack=1, obs_mode="state", stroke_memory=True)
-    expert = ProbingExpertPolicy()
-    expert.reset(np.random.default_rng(0))
-    env.reset(seed=4)
-    stacks = [raw.reset(seed=4)[0]]
-    states = [truth.reset(seed=4)[0]]
-    for _ in range(400):
-        action = expert.act(None, truth)
-        _, _, terminated, truncated, _ = env.step(action)
-        stacks.append(raw.step(action)[0])
-        states.append(truth.step(action)[0])
-        if terminated or truncated:
-            break
-    states = np.stack(states)
-    n = len(states)
-    assert len(visited) == n == visited.stored
-    np.testing.assert_array_equal(visited.frames[:n], np.stack(stacks))
-    np.testing.assert_array_equal(visited.targets[:n, :-1], states[:, :13])
-    turned = turn_labels(states[:, 13:], np.array([0]))
-    assert 0 < turned.sum() < n  # the expert turned the cell, and not at every step
-    np.testing.assert_array_equal(visited.targets[:n, -1], turned)
-
-
-def test_visited_frames_keep_one_in_every_and_overwrite_the_oldest():
-    visited = VisitedFrames(capacity=3, stack=2, frame_size=4, every=2)
-    for k in range(10):
-        visited.offer(np.full((2, 4, 4), k, np.uint8), np.full(13, k, np.float32), k % 4 == 0)
-    assert visited.offered == 10 and visited.stored == 5 and len(visited) == 3
-    # kept: 0, 2, 4, 6, 8; the ring holds 6, 8 and 4 (slots 0, 1, 2 after two turns)
-    np.testing.assert_array_equal(visited.frames[:, 0, 0, 0], [6, 8, 4])
-    np.testing.assert_array_equal(visited.targets[:, -1], [0.0, 1.0, 1.0])
-    frames, targets = visited.sample(np.random.default_rng(0), 50)
-    assert frames.shape == (50, 2, 4, 4) and set(targets[:, 0]) <= {4.0, 6.0, 8.0}
-    np.testing.assert_array_equal(frames[:, 0, 0, 0], targets[:, 0])  # pairs stay together
-    with pytest.raises(ValueError, match="capacity"):
-        VisitedFrames(capacity=0, stack=2)
-    with pytest.raises(ValueError, match="no visited frames"):
-        VisitedFrames(capacity=2, stack=2).sample(np.random.default_rng(0), 1)
-
-
-def test_tuner_fits_the_visited_frames_and_waits_for_them(demo_arrays):
-    rng = np.random.default_rng(0)
-    torch.manual_seed(0)
-    est = fit_estimator(demo_arrays, rng, batch_size=32, max_updates=30).estimator
-    visited = VisitedFrames(capacity=500, stack=4, every=1)
-    tuner = EstimatorTuner(est, demo_arrays, visited, batch_size=32, learning_rate=1e-3)
-    before = {k: v.clone() for k, v in est.state_dict().items()}
-    assert np.isnan(tuner.update(rng)) and tuner.updates == 0  # nothing visited yet
-    assert all(torch.equal(before[k], v) for k, v in est.state_dict().items())
-    # scenes unlike the demonstrations': the tip far up-left, the polar body at 9 o'clock
-    env = EstimatedStateEnv(cellsim.make_env(stack=4, obs_mode="pixels"), est, 4, visited=visited)
-    for seed in range(3):
-        env.reset(seed=seed, options={"pipette_tip_um": (-100.0, 130.0), "polar_angle_deg": 180})
-        for _ in range(60):
-            env.step(2)  # one direction only
-    frames, targets = visited.frames[: len(visited)], visited.targets[: len(visited)]
-
-    def error() -> float:
-        return float(np.mean(np.abs(est.estimate(frames)[:, :2] - targets[:, :2])))
-
-    start = error()
-    losses = [tuner.update(rng) for _ in range(60)]
-    assert tuner.updates == 60 and not est.training
-    assert error() < 0.5 * start  # the tip's position in the visited scenes
-    assert np.mean(losses[-10:]) < np.mean(losses[:10])
-    with pytest.raises(ValueError, match="at least 2"):
-        EstimatorTuner(est, demo_arrays, visited, batch_size=1, learning_rate=1e-3)
-
-
 TINY_PIXELS = {
     "hidden_sizes": (64, 64),
-    "estimator_time_min": 0.0,
     "estimator_updates": 40,
-    "estimator_batch_size": 32,
     "pretrain_updates": 30,
     "train_env_steps": 600,
-    "time_limit_min": 0.0,
     "learning_starts": 100,
     "checkpoint_interval": 40,
     "random_level_episodes": 1,
@@ -469,8 +384,6 @@ TINY_PIXELS = {
     "eval_interval_episodes": 1,
     "eval_episodes": 2,
     "ensemble_size": 2,
-    "estimator_tune_interval": 50,
-    "estimator_tune_batch_size": 16,
 }
 
 
@@ -482,10 +395,6 @@ def test_training_with_the_estimator_plays_the_pixel_env(tmp_path, expert_demos)
     assert '"updates": 40' in report and "polar_mae_deg" in report
     summary = result.summary
     assert summary["time_s"]["step0"] > 0 and summary["time_s"]["estimate"] > 0
-    # step 2 went on fitting the estimator: one update per 50 env steps, its optimizer saved
-    assert summary["counters"]["estimator_tune_updates"] == 600 // 50
-    assert summary["time_s"]["estimator_tune"] > 0
-    assert "estimator_optimizer" in load_checkpoint(result.checkpoint)
     best = load_checkpoint(result.policy_path)
     assert "estimator" in best and len(best["ensemble"]) == 2
     assert best["env_spec"]["obs_shape"] == [4, 80, 80]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 
 import numpy as np
@@ -11,18 +10,12 @@ import torch
 
 import cellsim
 import cellsim.task
+from agents.dqn.callbacks import EVAL_SEED_ROOT, MULTIPLIER_LR, evaluation_rank, next_multiplier
 from agents.dqn.checkpoint import load_checkpoint, load_policy
-from agents.dqn.config import preset, resolve_threads
+from agents.dqn.config import preset
+from agents.dqn.demonstrations import load_demo_arrays, with_stroke_memory
 from agents.dqn.logging import read_csv
-from agents.dqn.train import (
-    charge_excess_force,
-    evaluation_rank,
-    lift_action,
-    next_multiplier,
-    reweigh_force,
-    train,
-    with_stroke_memory,
-)
+from agents.dqn.train import train
 from agents.evaluate import evaluate
 from cellsim.errors import CellsimError
 
@@ -30,7 +23,6 @@ TINY = {
     "hidden_sizes": (64, 64),
     "pretrain_updates": 60,
     "train_env_steps": 400,
-    "time_limit_min": 0.0,
     "learning_starts": 100,
     "train_frequency": 4,
     "checkpoint_interval": 40,
@@ -55,7 +47,6 @@ def test_learns_to_rotate_far_better_than_random(tmp_path, expert_demos):
         epsilon_anneal_frames=2000,
         pretrain_updates=2500,
         train_env_steps=3000,
-        time_limit_min=0.0,
         learning_starts=500,
         train_frequency=4,
         checkpoint_interval=10**6,
@@ -69,10 +60,10 @@ def test_learns_to_rotate_far_better_than_random(tmp_path, expert_demos):
     assert trained["mean_return"] >= rand["mean_return"] + 20.0
 
 
-def test_the_time_limit_covers_the_final_evaluation(tmp_path, expert_demos):
-    """Step 2 stops as long before the limit as the last held-out evaluation took."""
-    cfg = tiny(train_env_steps=0, time_limit_min=0.5, eval_interval_episodes=1, eval_episodes=100)
-    result = train(cfg, tmp_path / "run", demos=expert_demos)
+def test_the_wall_clock_cap_covers_the_final_evaluation(tmp_path, expert_demos):
+    """Step 2 stops as long before the cap as the last held-out evaluation took."""
+    cfg = tiny(train_env_steps=10**7, eval_interval_episodes=1, eval_episodes=100)
+    result = train(cfg, tmp_path / "run", demos=expert_demos, max_minutes=0.5)
     walls = [float(row["wall_s"]) for row in read_csv(tmp_path / "run" / "evaluations.csv")]
     assert result.summary["stopped_by_time_limit"] and walls
     if len(walls) < 3:  # step 1 and the first evaluations took most of the 30 s
@@ -116,8 +107,8 @@ def test_run_directory_contents_and_counters(tmp_path, expert_demos):
     assert ckpt["env_spec"]["obs_mode"] == "state" and ckpt["env_spec"]["stack"] == 4
     levels = json.loads((tmp_path / "run" / "levels.json").read_text())
     assert levels["human"]["success"] == 1.0  # the expert's demonstrations
-    # torch_threads = 0: as many torch threads as the cores this process may use
-    assert result.summary["torch_threads"] == resolve_threads(0) == torch.get_num_threads()
+    # one torch thread by default: the same weights whatever the machine's cores
+    assert result.summary["torch_threads"] == 1 == torch.get_num_threads()
     assert np.isfinite(levels["random"]["return"])
 
 
@@ -133,9 +124,7 @@ def test_refusals(tmp_path, expert_demos):
         train(tiny(), tmp_path / "d", demos=tmp_path / "missing.npz")
 
 
-@pytest.mark.parametrize("ema_tau", [0.0, 0.05])
-def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos, ema_tau):
-    from agents.dqn.train import EVAL_SEED_ROOT
+def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos):
     from agents.evaluate import episode_seeds, run_episode
 
     cfg = tiny(
@@ -143,7 +132,6 @@ def test_greedy_evaluations_keep_the_best_network(tmp_path, expert_demos, ema_ta
         eval_episodes=2,
         train_env_steps=1200,
         seed=3,
-        ema_tau=ema_tau,
         ensemble_size=1,  # best.pt: the single best network
     )
     result = train(cfg, tmp_path / "run", demos=expert_demos)
@@ -173,29 +161,6 @@ def test_learning_rate_decays_linearly_over_the_budget(tmp_path, expert_demos):
     assert lr == pytest.approx(1e-4, rel=0.02)
     with pytest.raises(ValueError, match="lr_end_fraction"):
         tiny(lr_end_fraction=0.0)
-
-
-def test_margin_weight_decays_over_step_2_only_when_asked(tmp_path, expert_demos):
-    def weights(run):  # the margin's weight per logged interval: (loss - td) / margin
-        rows = read_csv(tmp_path / run / "losses.csv")
-        return [
-            (r["phase"], (float(r["loss"]) - float(r["td_loss"])) / float(r["margin_loss"]))
-            for r in rows
-            if float(r["margin_loss"]) > 1e-6
-        ]
-
-    train(tiny(margin_weight=0.5, margin_end_fraction=0.0), tmp_path / "decay", demos=expert_demos)
-    decay = weights("decay")
-    pretrain = [w for phase, w in decay if phase == "pretrain"]
-    interact = [w for phase, w in decay if phase == "interact"]
-    assert pretrain and pretrain == pytest.approx([0.5] * len(pretrain), rel=1e-4)
-    assert interact[0] > 0.3 and interact[-1] < 0.1  # 0.5 → 0 over the 400 env steps
-    assert all(a >= b - 1e-6 for a, b in itertools.pairwise(interact))
-    train(tiny(margin_weight=0.5), tmp_path / "constant", demos=expert_demos)
-    constant = [w for _, w in weights("constant")]
-    assert constant == pytest.approx([0.5] * len(constant), rel=1e-4)
-    with pytest.raises(ValueError, match="margin_end_fraction"):
-        tiny(margin_end_fraction=1.5)
 
 
 def test_resume_never_replaces_a_newer_best_network_with_a_worse_one(tmp_path, expert_demos):
@@ -233,7 +198,7 @@ def test_failed_scenes_are_replayed_until_solved(tmp_path):
         "max_episode_steps": 15,
         "hard_start_fraction": 0.0,  # every episode a replay or a new scene of any start
     }
-    cfg = tiny(**base, train_env_steps=300, replay_failed_fraction=1.0, failed_scenes_kept=3)
+    cfg = tiny(**base, train_env_steps=300, replay_failed_fraction=1.0)
     train(cfg, tmp_path / "replay")
     seeds = [int(r["seed"]) for r in read_csv(tmp_path / "replay" / "episodes.csv")]
     assert len(seeds) == 20
@@ -248,7 +213,7 @@ def test_failed_scenes_are_replayed_until_solved(tmp_path):
 
 def test_hard_starts_draw_scenes_far_from_the_target(tmp_path):
     # every episode's logged seed rebuilds its scene: with hard_start_fraction = 1 each starts
-    # at least hard_start_deg from three o'clock, without it some start nearer
+    # at least 110° from three o'clock, without it some start nearer
     base = {"prior_step1": False, "prior_step2": False, "max_episode_steps": 15}
     env = cellsim.make_env(stack=1, obs_mode="state")
 
@@ -256,87 +221,14 @@ def test_hard_starts_draw_scenes_far_from_the_target(tmp_path):
         rows = read_csv(tmp_path / run / "episodes.csv")
         return [abs(env.reset(seed=int(r["seed"]))[1]["polar_angle_deg"]) for r in rows]
 
-    train(tiny(**base, hard_start_fraction=1.0, hard_start_deg=150.0), tmp_path / "hard")
+    train(tiny(**base, hard_start_fraction=1.0), tmp_path / "hard")
     hard = starts("hard")
-    assert len(hard) == 26 and min(hard) >= 150.0
+    assert len(hard) == 26 and min(hard) >= 110.0
     train(tiny(**base, hard_start_fraction=0.0), tmp_path / "any")
-    assert min(starts("any")) < 150.0
-    with pytest.raises(ValueError, match=r"hard_start_deg = 180\.0: must be in \[0, 180\)"):
-        tiny(hard_start_deg=180.0)
+    assert min(starts("any")) < 110.0
 
 
-def test_failed_scene_bookkeeping():
-    from agents.dqn.train import FailedScenes
-
-    rng = np.random.default_rng(0)
-    scenes = FailedScenes(0.5, capacity=2)
-    first = scenes.draw(rng)  # nothing failed yet: a new seed
-    scenes.record(first, success=False)
-    draws = [scenes.draw(rng) for _ in range(400)]
-    share = draws.count(first) / len(draws)
-    assert 0.4 < share < 0.6  # replayed at the configured fraction
-    scenes.record(11, success=False)
-    scenes.record(12, success=False)  # capacity 2: the oldest (first) is forgotten
-    assert scenes.seeds() == [11, 12]
-    scenes.record(11, success=True)  # solved: dropped
-    scenes.record(12, success=False)  # already kept: not doubled
-    assert scenes.seeds() == [12]
-    restored = FailedScenes(0.5, capacity=2)
-    restored.load(scenes.seeds())
-    assert restored.seeds() == [12] and len(restored) == 1
-    off = FailedScenes(0.0, capacity=2)
-    off.record(5, success=False)
-    assert len(off) == 0
-
-
-def test_polyak_average_is_the_policy(tmp_path, expert_demos):
-    import torch
-
-    from agents.dqn.networks import make_network
-    from agents.dqn.train import polyak_update
-
-    a, b = make_network("mlp", (4, 12), 5, (8,)), make_network("mlp", (4, 12), 5, (8,))
-    before = [p.clone() for p in a.parameters()]
-    polyak_update(a, b, 0.25)
-    for new, old, cur in zip(a.parameters(), before, b.parameters(), strict=True):
-        torch.testing.assert_close(new, 0.75 * old + 0.25 * cur)
-
-    train(tiny(ema_tau=0.02), tmp_path / "run", demos=expert_demos)
-    ckpt = load_checkpoint(tmp_path / "run" / "model.pt")
-    assert set(ckpt["policy"]) == set(ckpt["network"])
-    # the average lags behind the online network ...
-    assert any(not torch.equal(ckpt["policy"][k], ckpt["network"][k]) for k in ckpt["network"])
-    # ... and is what the checkpoint's policy plays
-    policy = load_policy(tmp_path / "run" / "model.pt", threads=None)
-    for key, value in policy.net.state_dict().items():
-        assert torch.equal(value, ckpt["policy"][key])
-    # resuming restores the average, not the online network
-    more = tiny(ema_tau=0.02, train_env_steps=500)
-    train(more, tmp_path / "run", demos=expert_demos, resume=True)
-    assert "policy" in load_checkpoint(tmp_path / "run" / "model.pt")
-    assert "policy" not in load_checkpoint(
-        train(tiny(), tmp_path / "plain", demos=expert_demos).checkpoint
-    )
-
-
-def test_reweigh_force_adds_the_extra_weight_times_each_steps_force():
-    data = {"rewards": np.array([1.0, -0.5], np.float32), "force_n": np.array([0.0, 2e-6])}
-    got = reweigh_force(data, -150_000.0)
-    np.testing.assert_allclose(got["rewards"], [1.0, -0.5 - 0.3], rtol=1e-6)
-    assert got["rewards"].dtype == np.float32 and data["rewards"][1] == -0.5  # not in place
-    with pytest.raises(CellsimError, match="lack per-step forces"):
-        reweigh_force({"rewards": data["rewards"]}, -1.0, "old.npz")
-
-
-def test_charge_excess_force_adds_the_weight_times_each_steps_excess(expert_demos):
-    from agents.dqn.train import load_demo_arrays
-
-    data = {"rewards": np.array([1.0, -0.5], np.float32), "excess_force_n": np.array([0.0, 2e-6])}
-    got = charge_excess_force(data, -500_000.0)
-    np.testing.assert_allclose(got["rewards"], [1.0, -0.5 - 1.0], rtol=1e-6)
-    assert data["rewards"][1] == -0.5  # not in place
-    with pytest.raises(CellsimError, match=r"old\.npz lack the per-step force beyond"):
-        charge_excess_force({"rewards": data["rewards"]}, -1.0, "old.npz")
+def test_recorded_demonstrations_store_the_excess_force_where_the_cell_turned(expert_demos):
     # recorded demonstrations: an excess where the cell turned (a press straight at the centre
     # can pass the threshold without turning it: rare), never above F_I
     demos = load_demo_arrays(expert_demos)
@@ -368,7 +260,6 @@ def test_stroke_memory_trains_and_evaluates_with_the_memory_fields(tmp_path, exp
 
 def test_stroke_memory_needs_demonstrations_that_stored_it(tmp_path, expert_demos):
     from agents.demos import DEMOS_FORMAT
-    from agents.dqn.train import load_demo_arrays
 
     data = load_demo_arrays(expert_demos)
     full = with_stroke_memory(data)
@@ -400,7 +291,7 @@ def test_force_weight_scale_logs_the_papers_returns(tmp_path, monkeypatch):
     # the tip starts touching the cell and every action is random, with no update before the
     # end: both runs take the same actions, so the logged returns (Eq. 5 with the paper's
     # weights) must agree although one run trains on a force penalty 4× the paper's
-    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (64.0, 66.0))
+    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (66.5, 68.5))
     monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (-5.0, 5.0))
     kw = dict(RANDOM_ACTIONS, learning_starts=10**6, train_episodes=3, max_episode_steps=80)
     paper = read_csv(train(tiny(**kw), tmp_path / "a").out_dir / "episodes.csv")
@@ -447,12 +338,12 @@ def test_exit_penalty_is_in_the_replayed_rewards_only(tmp_path, monkeypatch):
 
 
 def test_excess_force_is_charged_in_the_replayed_rewards_only(tmp_path, monkeypatch):
-    # the tip starts 5 µm deep in the default cell (semi-axes 64 and 62.5 µm), 40° above its
+    # the tip starts just clear of the default cell (semi-axes 64 and 62.5 µm), 40° above its
     # major axis, where random moves press past the turning threshold; every action is random
     # (as above), so the runs take the same actions and the charged one stores less reward
     # where a move pressed harder than turning the cell needed
-    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (45.0, 45.5))
-    monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (37.0, 37.5))
+    monkeypatch.setattr(cellsim.task, "TIP_START_X_UM", (50.0, 50.5))
+    monkeypatch.setattr(cellsim.task, "TIP_START_Y_UM", (41.2, 41.7))
     kw = dict(
         RANDOM_ACTIONS,
         randomize=False,
@@ -500,32 +391,31 @@ def test_force_budget_multiplier_steps():
 def test_force_budget_charges_the_current_multiplier_on_the_stored_excess(
     tmp_path, expert_demos, monkeypatch
 ):
-    import agents.dqn.train as train_module
+    import agents.dqn.agent as agent_module
+    import agents.dqn.callbacks as callbacks_module
     from agents.demos import DEMOS_FORMAT
     from agents.dqn.buffers import MixedSampler
-    from agents.dqn.train import EVAL_SEED_ROOT, load_demo_arrays
     from cellsim.task import RewardWeights
 
-    with pytest.raises(CellsimError, match="needs greedy evaluations"):
-        cfg = tiny(force_budget_fraction=1.0, eval_interval_episodes=0)
-        train(cfg, tmp_path / "a", demos=expert_demos)
+    with pytest.raises(ValueError, match="needs greedy evaluations"):
+        tiny(force_budget_fraction=1.0, eval_interval_episodes=0)
     old = {k: v for k, v in load_demo_arrays(expert_demos).items() if k != "excess_force_n"}
     np.savez(tmp_path / "old.npz", format=np.array(DEMOS_FORMAT), stack=1, policy="x", **old)
-    with pytest.raises(CellsimError, match=r"old\.npz lack the per-step force beyond"):
+    with pytest.raises(CellsimError, match=r"old\.npz lack the per-step excess_force_n"):
         train(tiny(force_budget_fraction=1.0), tmp_path / "b", demos=tmp_path / "old.npz")
     raw, seen = [], []  # the sampled batches, and the batches the loss saw
-    sample, loss = MixedSampler.sample, train_module.dqn_loss
+    sample, loss = MixedSampler.sample, agent_module.dqn_loss
 
     def spy_sample(self, rng):
         raw.append(sample(self, rng))
         return raw[-1]
 
-    def spy_loss(online, target, batch, *args):
+    def spy_loss(online, target, batch, *args, **kwargs):
         seen.append(batch)
-        return loss(online, target, batch, *args)
+        return loss(online, target, batch, *args, **kwargs)
 
     monkeypatch.setattr(MixedSampler, "sample", spy_sample)
-    monkeypatch.setattr(train_module, "dqn_loss", spy_loss)
+    monkeypatch.setattr(agent_module, "dqn_loss", spy_loss)
     # the greedy evaluations play scripted operators in turn, one per evaluation (a tiny
     # network solves no cell, and with no success there is no force to step the multiplier)
     from itertools import count
@@ -539,12 +429,11 @@ def test_force_budget_charges_the_current_multiplier_on_the_stored_excess(
     def play(_policy, env, seed):
         return run_episode(players[next(calls) // 2 % 3], env, seed)  # eval_episodes = 2
 
-    monkeypatch.setattr(train_module, "run_episode", play)
+    monkeypatch.setattr(callbacks_module, "run_episode", play)
     # a budget a tenth of the demonstrator's force: the multiplier can only grow
     cfg = tiny(
         demo_policy="expert",  # the demonstrations' recorder
         force_budget_fraction=0.1,
-        force_multiplier_lr=3.0,
         eval_interval_episodes=1,
         eval_episodes=2,
         train_env_steps=2000,
@@ -561,11 +450,12 @@ def test_force_budget_charges_the_current_multiplier_on_the_stored_excess(
     # each evaluation steps the multiplier from its logged force
     multiplier, steps = 0.0, []
     for r in rows:
-        multiplier = next_multiplier(multiplier, float(r["total_force_n"]), budget, 3.0, 200.0)
+        multiplier = next_multiplier(multiplier, float(r["total_force_n"]), budget)
         steps.append(multiplier)
         assert float(r["force_multiplier"]) == pytest.approx(multiplier)
-    # they press about 10x the budget: the overshoot is clipped to 1, +3 each time
-    assert len(rows) >= 4 and steps == pytest.approx([3.0 * (i + 1) for i in range(len(rows))])
+    # they press about 10x the budget: the overshoot is clipped to 1, +MULTIPLIER_LR each time
+    expected = [min(MULTIPLIER_LR * (i + 1), 200.0) for i in range(len(rows))]
+    assert len(rows) >= 4 and steps == pytest.approx(expected)
     assert counters["force_multiplier"] == pytest.approx(steps[-1])
     # the loss saw the returns less multiplier x Eq. 5's force weight x the stored excess;
     # the multiplier is 0 before the first evaluation, then one of the evaluations' values
@@ -677,36 +567,6 @@ def test_best_pt_is_an_ensemble_of_the_final_and_the_best_evaluated_networks(
     assert not np.allclose(q, nets[0](torch.as_tensor(obs)[None])[0].detach().numpy())
 
 
-def test_lift_action_moves_out_of_the_cell_after_a_turn():
-    from agents.expert import ExpertPolicy
-
-    assert lift_action({}) is None
-    assert lift_action({"in_contact": True, "rotated_deg": 0.0, "contact_angle_deg": 90.0}) is None
-    for alpha, move in ((90.0, 1), (-90.0, 2), (180.0, 3), (10.0, 4)):
-        info = {"in_contact": True, "rotated_deg": 0.5, "contact_angle_deg": alpha}
-        assert lift_action(info) == move
-    env = cellsim.make_env(stack=1, obs_mode="state")
-    policy = ExpertPolicy()
-    lifted = 0
-    for seed in range(3):
-        obs, info = env.reset(seed=seed)
-        policy.reset(np.random.default_rng(seed))
-        done = False
-        while not done:  # the expert's turning steps, each followed by the lift
-            obs, _, terminated, truncated, info = env.step(policy.act(obs, env))
-            done = terminated or truncated
-            lift = lift_action(info)
-            if lift is not None and not done:
-                depth = info["indentation_um"]
-                obs, _, terminated, truncated, after = env.step(lift)
-                done = terminated or truncated
-                assert after["indentation_um"] < depth - 0.5  # about 1 µm out of the cell
-                lifted += 1
-    assert lifted > 50
-    with pytest.raises(ValueError, match="lift_explore_prob"):
-        tiny(lift_explore_prob=-0.1)
-
-
 def test_the_same_seed_gives_identical_weights_and_another_seed_does_not(tmp_path, expert_demos):
     # budgets in env steps and updates only (no wall-clock limit): a seed means one run
     nets = {}
@@ -716,3 +576,53 @@ def test_the_same_seed_gives_identical_weights_and_another_seed_does_not(tmp_pat
     assert nets["a"].keys() == nets["b"].keys()
     assert all(torch.equal(nets["a"][k], nets["b"][k]) for k in nets["a"])
     assert not all(torch.equal(nets["a"][k], nets["c"][k]) for k in nets["a"])
+
+
+def test_a_killed_and_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(
+    tmp_path, expert_demos, monkeypatch
+):
+    from agents.dqn.train import Run
+
+    # checkpoints every 20 updates, each at the next episode start: the resumed run replays
+    # that episode's scene with the generators, replay memory and counters of that moment
+    cfg = tiny(
+        seed=2,
+        train_env_steps=900,
+        max_episode_steps=60,
+        checkpoint_interval=20,
+        eval_interval_episodes=3,
+        eval_episodes=2,
+    )
+    whole = load_checkpoint(train(cfg, tmp_path / "whole", demos=expert_demos).checkpoint)
+    save, saved = Run.save, []
+
+    def save_then_die(run, scene=None):
+        save(run, scene)
+        saved.append(scene)
+        if scene is not None and len([s for s in saved if s is not None]) == 3:
+            raise KeyboardInterrupt  # killed right after its third step 2 checkpoint
+
+    monkeypatch.setattr(Run, "save", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "killed", demos=expert_demos)
+    monkeypatch.setattr(Run, "save", save)
+    mid = load_checkpoint(tmp_path / "killed" / "model.pt")["counters"]
+    assert mid["phase"] == "interact" and 0 < mid["env_steps"] < 900
+    resumed = train(cfg, tmp_path / "killed", demos=expert_demos, resume=True).checkpoint
+    resumed = load_checkpoint(resumed)
+    assert resumed["counters"]["updates"] == whole["counters"]["updates"]
+    for key in ("network", "target"):
+        assert all(torch.equal(resumed[key][k], whole[key][k]) for k in whole[key])
+    seeds = [r["seed"] for r in read_csv(tmp_path / "killed" / "episodes.csv")]
+    assert seeds == [r["seed"] for r in read_csv(tmp_path / "whole" / "episodes.csv")]
+
+
+def test_the_target_network_is_synced_every_target_update_interval(tmp_path, expert_demos):
+    cfg = tiny(prior_step2=False, target_update_interval=25, train_env_steps=200)
+    ckpt = load_checkpoint(train(cfg, tmp_path / "run", demos=expert_demos).checkpoint)
+    updates = ckpt["counters"]["updates"]  # 60 + (200 - 100) // 4 = 85: last sync at 75
+    assert updates == 85
+    assert not all(torch.equal(ckpt["target"][k], ckpt["network"][k]) for k in ckpt["network"])
+    cfg = tiny(prior_step2=False, target_update_interval=17, train_env_steps=200)
+    ckpt = load_checkpoint(train(cfg, tmp_path / "synced", demos=expert_demos).checkpoint)
+    assert all(torch.equal(ckpt["target"][k], ckpt["network"][k]) for k in ckpt["network"])
