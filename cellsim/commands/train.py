@@ -89,9 +89,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--variant",
         choices=("both", "step1", "step2", "dqn"),
         help="prior knowledge in both steps (paper's method), step 1 only, step 2 only, or none "
-        "(plain DQN); default: the preset's (both)",
+        "(plain DQN); default: the recipe's (both)",
     )
     p.add_argument("--seed", type=int, help="seed of the run (default: 0)")
+    _add_seeds_args(p)
+    p.add_argument("--config", metavar="TOML", help="TOML file of parameters (a [train] table)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change one parameter, e.g. --set learning_rate=3e-4 (see --help-params)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint (its stored settings are used)",
+    )
+    p.add_argument(
+        "--tensorboard", action="store_true", help="also log to DIR/tb (cellsim[tensorboard])"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
+    p.add_argument("--json", action="store_true", help="print summary.json on stdout at the end")
+    p.add_argument(
+        "--help-params", action="store_true", help="list every training parameter and exit"
+    )
+    p.set_defaults(func=run)
+
+
+def _add_seeds_args(p: argparse.ArgumentParser) -> None:
+    """The ``--seeds`` options: many training seeds, one report."""
     p.add_argument(
         "--seeds",
         metavar="A:B|A,B,...",
@@ -121,29 +149,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="with --seeds: evaluation seed, the same for every seed (default: 7, never used"
         " in tuning)",
     )
-    p.add_argument("--config", metavar="TOML", help="TOML file of parameters (a [train] table)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="change one parameter, e.g. --set learning_rate=3e-4 (see --help-params)",
-    )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the run in --out from its last checkpoint (its stored settings are used)",
-    )
-    p.add_argument(
-        "--tensorboard", action="store_true", help="also log to DIR/tb (cellsim[tensorboard])"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
-    p.add_argument("--json", action="store_true", help="print summary.json on stdout at the end")
-    p.add_argument(
-        "--help-params", action="store_true", help="list every training parameter and exit"
-    )
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
