@@ -225,6 +225,10 @@ _NEEDLE_MAX_UM = 22.0
 """Widest needle: the farthest apart its two walls can be [µm]."""
 _NEEDLE_MIN_NEAR_UM = 10.0
 """The least evidence of a needle where a tracker expects it, even at the right border [µm]."""
+_SHANK_FROM_UM = 5.0
+"""The shank's contrast level is read from this far behind the coarse tip end [µm]: nearer, the
+ridge filter's blur of the taper lowers it, and the half level is reached only past the
+glass's end (a bias towards −x)."""
 
 
 def find_injection_pipette(
@@ -407,10 +411,11 @@ def _tip_end(contrast: NDArray[np.float32], tip_x: float, s: float) -> float:
 
     The running sum of :func:`_best_ray` peaks where the contrast falls below its level, which
     the ridge filter's blur puts a few micrometres beyond the glass; the half-maximum of the
-    contrast along the ray, against its median over the next 15 µm of shank, is the glass's end.
+    contrast along the ray, against its median over 15 µm of shank starting
+    ``_SHANK_FROM_UM`` behind the coarse end, is the glass's end.
     """
     i0 = int(tip_x)
-    shank = contrast[i0 : i0 + max(3, round(15.0 / s))]
+    shank = contrast[i0 + round(_SHANK_FROM_UM / s) : i0 + round((_SHANK_FROM_UM + 15.0) / s)]
     level = float(np.median(shank)) if shank.size else 0.0
     if not level > _NEEDLE_LEVEL:
         return tip_x
