@@ -227,6 +227,10 @@ def _run_seeds(args: argparse.Namespace, cfg: Any, out: Any, say: Any) -> int:
                            " the same command resumes the seeds that did not finish)")  # fmt: skip
     if args.eval_episodes < 1 or args.eval_seed < 0:
         raise CellsimError("--eval-episodes must be ≥ 1 and --eval-seed ≥ 0")
+    if args.demos:  # refused here, before DIR is made, rather than in every worker
+        from agents.demos import load_demos
+
+        load_demos(args.demos)
     backend = make_backend(args.backend, args.workers, args.address)
     out.mkdir(parents=True, exist_ok=True)
     demos = _demos(args, cfg, out, say)

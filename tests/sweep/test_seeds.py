@@ -121,3 +121,10 @@ def test_train_seeds_command_writes_one_report_and_resumes(tmp_path, demos, caps
     assert json.loads((out / "seeds.json").read_text())["seeds"] == report["seeds"]
     assert main([*argv, "--seed", "1"]) == 2
     assert "drop --seed" in capsys.readouterr().err
+    junk = tmp_path / "junk.npz"
+    junk.write_text("not an archive")
+    fresh = tmp_path / "fresh"
+    bad = [*argv[: argv.index("--out")], "--out", str(fresh), *argv[argv.index("--out") + 2 :]]
+    bad[bad.index("--demos") + 1] = str(junk)
+    assert main(bad) == 2
+    assert "not a demonstrations file" in capsys.readouterr().err and not fresh.exists()
