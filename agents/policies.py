@@ -15,7 +15,15 @@ import numpy as np
 
 from cellsim.errors import CellsimError
 
-__all__ = ["POLICY_NAMES", "Policy", "RandomPolicy", "make_policy", "resolve_policy_spec"]
+__all__ = [
+    "POLICY_NAMES",
+    "PRETRAINED",
+    "Policy",
+    "RandomPolicy",
+    "make_policy",
+    "pretrained_path",
+    "resolve_policy_spec",
+]
 
 POLICY_NAMES: tuple[str, ...] = ("expert", "probing-expert", "noisy-expert", "naive", "random")
 """Built-in policies accepted by :func:`make_policy` (besides ``PATH.pt`` checkpoints)."""
@@ -74,25 +82,53 @@ RUN_CHECKPOINT = "best.pt"
 means (the best evaluation so far)."""
 
 
-def resolve_policy_spec(spec: str) -> str:
-    """The policy spec with a training run directory replaced by its checkpoint.
+PRETRAINED: dict[str, str] = {"state": "state.pt"}
+"""The agents shipped with the package (``pretrained:NAME``): name → file in
+``agents/pretrained/``, whose ``README.md`` is their model card."""
 
-    Parameters
-    ----------
-    spec : str
-        A built-in name, a checkpoint ``PATH.pt`` or a ``cellsim train`` run directory.
 
-    Returns
-    -------
-    str
-        ``spec`` itself, or ``RUN_DIR/best.pt`` (the path as given, joined) for a run directory.
+def pretrained_path(name: str) -> Path:
+    """The checkpoint of the shipped agent ``name`` (a key of :data:`PRETRAINED`).
 
     Raises
     ------
     CellsimError
-        For a directory without ``best.pt``.
+        For a name that is not shipped, or a package installed without its agents (one line).
+    """
+    if name not in PRETRAINED:
+        raise CellsimError(
+            f"no pretrained agent {name!r}: this version ships {', '.join(PRETRAINED)}"
+            " (train a pixel agent with `cellsim train --recipe fast --obs pixels`)"
+        )
+    path = Path(__file__).resolve().parent / "pretrained" / PRETRAINED[name]
+    if not path.is_file():
+        raise CellsimError(f"pretrained agent {name!r}: {path} is missing from this install")
+    return path
+
+
+def resolve_policy_spec(spec: str) -> str:
+    """The policy spec with a shipped agent or a training run directory replaced by its file.
+
+    Parameters
+    ----------
+    spec : str
+        A built-in name, ``pretrained:NAME`` (:data:`PRETRAINED`), a checkpoint ``PATH.pt`` or a
+        ``cellsim train`` run directory.
+
+    Returns
+    -------
+    str
+        ``spec`` itself, the shipped checkpoint's path, or ``RUN_DIR/best.pt`` (the path as
+        given, joined) for a run directory.
+
+    Raises
+    ------
+    CellsimError
+        For an unknown pretrained agent or a directory without ``best.pt``.
     """
     spec = str(spec)
+    if spec.startswith("pretrained:"):
+        return str(pretrained_path(spec.removeprefix("pretrained:")))
     if spec in POLICY_NAMES or not Path(spec).is_dir():
         return spec
     best = Path(spec) / RUN_CHECKPOINT
@@ -110,9 +146,10 @@ def make_policy(spec: str, **options: Any) -> Policy:
     Parameters
     ----------
     spec : str
-        ``"expert"``, ``"noisy-expert"``, ``"naive"``, ``"random"``, the path of a trained DQN
-        checkpoint ``*.pt`` (loaded by ``agents.dqn.load_policy``) or a ``cellsim train`` run
-        directory (its ``best.pt``, :func:`resolve_policy_spec`).
+        ``"expert"``, ``"noisy-expert"``, ``"naive"``, ``"random"``, a shipped agent
+        ``"pretrained:state"``, the path of a trained DQN checkpoint ``*.pt`` (loaded by
+        ``agents.dqn.load_policy``) or a ``cellsim train`` run directory (its ``best.pt``,
+        :func:`resolve_policy_spec`).
     **options
         Keyword arguments of the policy's class, e.g. ``action_noise=0.1`` for
         ``noisy-expert`` (:class:`agents.expert.NoisyExpertPolicy`).
@@ -135,7 +172,7 @@ def make_policy(spec: str, **options: Any) -> Policy:
         "naive": NaivePolicy,
         "random": RandomPolicy,
     }
-    spec = resolve_policy_spec(spec)
+    given, spec = spec, resolve_policy_spec(spec)
     if spec in builders:
         try:
             return builders[spec](**options)
@@ -144,10 +181,14 @@ def make_policy(spec: str, **options: Any) -> Policy:
         except ValueError as exc:
             raise CellsimError(f"policy {spec!r}: {exc}") from None
     if spec.endswith(".pt"):
-        return _load_checkpoint_policy(spec, options)
+        policy = _load_checkpoint_policy(spec, options)
+        if given.startswith("pretrained:"):
+            policy.name = given  # reports name the shipped agent, not its install path
+        return policy
     raise CellsimError(
         f"unknown policy {spec!r}: expected one of {', '.join(POLICY_NAMES)},"
-        " a checkpoint PATH.pt or a run directory"
+        f" {', '.join('pretrained:' + k for k in PRETRAINED)}, a checkpoint PATH.pt or a run"
+        " directory"
     )
 
 

@@ -89,7 +89,10 @@ def main() -> int:
 
     print(f"[3/5] evaluating on {args.episodes} new episodes (seed {EVAL_SEED})", flush=True)
     rows = {}
-    for name in (str(model), "probing-expert", "expert", "random"):
+    shipped = "pretrained:state" if args.obs == "state" else None  # no pixel agent is shipped
+    for name in (str(model), shipped, "probing-expert", "expert", "random"):
+        if name is None:
+            continue
         rows[name] = evaluate(name, episodes=args.episodes, seed=EVAL_SEED).summary()
     guarded = evaluate(
         str(model), episodes=args.episodes, seed=EVAL_SEED, policy_options={"field_guard": True}
@@ -100,9 +103,11 @@ def main() -> int:
     print("| policy | success | out of sight | mean return | total force [µN] | "
           "total indentation [µm] |\n|---|---|---|---|---|---|")  # fmt: skip
     for name, s in rows.items():
-        label = {str(model): "trained DQN", "field-guard": "trained DQN + field guard"}.get(
-            name, name
-        )
+        label = {
+            str(model): "trained DQN",
+            "field-guard": "trained DQN + field guard",
+            "pretrained:state": "pretrained:state (shipped, for comparison)",
+        }.get(name, name)
         force = s["mean_total_force_n"]  # None without a successful episode
         force_un = "n/a" if force is None else f"{force * 1e6:.2f}"
         indent = s["mean_total_indentation_um"]

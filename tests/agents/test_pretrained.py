@@ -1,0 +1,52 @@
+"""The agents shipped with the package: present, small, loadable by name, and as good as claimed."""
+
+from pathlib import Path
+
+import pytest
+
+from agents.evaluate import evaluate
+from agents.policies import PRETRAINED, make_policy, pretrained_path
+from cellsim.errors import CellsimError
+
+CARD = Path(pretrained_path("state")).parent / "README.md"
+
+
+def test_every_shipped_agent_has_a_file_and_the_card_describes_it():
+    total = sum(pretrained_path(name).stat().st_size for name in PRETRAINED)
+    assert total <= 10 * 2**20
+    card = CARD.read_text(encoding="utf-8")
+    for name in PRETRAINED:
+        assert f"pretrained:{name}" in card
+    for must in ("cellsim train", "--seed", "commit", "cellsim evaluate"):
+        assert must in card
+
+
+def test_loaded_by_name_and_named_in_reports():
+    policy = make_policy("pretrained:state")
+    assert policy.name == "pretrained:state" and policy.obs_mode == "state"
+    with pytest.raises(CellsimError, match="ships state"):
+        make_policy("pretrained:pixels")
+
+
+def test_cli_evaluates_the_shipped_agent(capsys):
+    from cellsim.cli import main
+
+    assert main(["evaluate", "--policy", "pretrained:state", "--episodes", "2", "--json"]) == 0
+    assert '"success_rate"' in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_state_agent_rotates_nearly_every_new_cell():
+    # evaluation seed 3: neither the seed its card reports nor the one it was chosen on. On 100
+    # episodes an agent at 99.4 % fails twice or more one time in eight: this bar catches a
+    # wrong or broken file; the claim itself is checked on 1000 episodes below
+    summary = evaluate("pretrained:state", episodes=100, seed=3, workers=2).summary()
+    assert summary["success_rate"] >= 0.97
+    assert summary["out_of_sight_rate"] == 0.0
+
+
+@pytest.mark.expensive
+def test_the_state_agent_rotates_99_percent_of_1000_new_cells():
+    summary = evaluate("pretrained:state", episodes=1000, seed=3, workers=2).summary()
+    assert summary["success_rate"] >= 0.99
+    assert summary["out_of_sight_rate"] <= 0.001
