@@ -252,10 +252,8 @@ def find_injection_pipette(
         The whole image, grey levels in [0, 255].
     um_per_px : float
         Scale [µm / px].
-    cyto : Cytoplasm
-        The cytoplasm (unused; accepted for a uniform interface).
-    zona : Zona or None
-        The zona (unused; accepted for a uniform interface).
+    cyto, zona : Cytoplasm, Zona or None
+        The cytoplasm and the zona (unused; accepted for a uniform interface).
     near : Expected, optional
         Where a tracker expects the tip: only the band of rays that can end there is read, the
         tip must lie in the disc, a needle whose predicted tip is close to the right border
