@@ -115,12 +115,17 @@ def main() -> int:
         print(f"| {label} | {s['success_rate']:.1%} | {s['out_of_sight_rate']:.1%} | "
               f"{s['mean_return']:.2f} | {force_un} | {indent_um} |")  # fmt: skip
 
-    print("[4/5] drawing Fig. 5 and Fig. 6", flush=True)
     figure = out / "fig5_fig6.png"
-    label = "DQN with prior knowledge in steps 1 and 2"
-    code = cellsim(["plot", str(run_dir), "--out", str(figure), "--labels", label])
-    if code != 0:
-        return code
+    episodes_csv = run_dir / "episodes.csv"
+    if episodes_csv.is_file() and len(episodes_csv.read_text().splitlines()) > 1:
+        print("[4/5] drawing Fig. 5 and Fig. 6", flush=True)
+        label = "DQN with prior knowledge in steps 1 and 2"
+        code = cellsim(["plot", str(run_dir), "--out", str(figure), "--labels", label])
+        if code != 0:
+            return code
+    else:
+        print("[4/5] no Fig. 5/6: --minutes ended the training before its first episode")
+        figure = None
 
     print("[5/5] recording a GIF of the trained agent", flush=True)
     gif = out / "agent.gif"
@@ -131,8 +136,9 @@ def main() -> int:
 
     minutes = (time.perf_counter() - t_start) / 60
     print(f"\ndone in {minutes:.1f} min. Outputs in {out}/:")
-    for path in (demos, model, run_dir / "episodes.csv", report, figure, gif):
-        print(f"  {path}")
+    for path in (demos, model, episodes_csv, report, figure, gif):
+        if path is not None:
+            print(f"  {path}")
     return 0
 
 
