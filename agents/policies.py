@@ -172,7 +172,7 @@ def make_policy(spec: str, **options: Any) -> Policy:
         "naive": NaivePolicy,
         "random": RandomPolicy,
     }
-    given, spec = spec, resolve_policy_spec(spec)
+    given, spec = str(spec), resolve_policy_spec(spec)
     if spec in builders:
         try:
             return builders[spec](**options)

@@ -93,14 +93,18 @@ def run(args: argparse.Namespace) -> int:
     from cellsim.errors import CellsimError
 
     common.check_counts(args)
+    spec = str(args.policy)
     args.policy = resolve_policy_spec(args.policy)  # a run directory: its best.pt
+    is_dqn = args.policy.endswith(".pt")
+    if is_dqn and spec.startswith("pretrained:"):
+        args.policy = spec  # checked where it is, reported by its name
     if not 0.0 <= args.min_start_deg < 180.0:
         raise CellsimError(f"--min-start-deg {args.min_start_deg}: must be in [0, 180) degrees")
     options = common.policy_options(args)
     if args.guard_margin_um is not None and args.field_guard is None:
         raise CellsimError("--guard-margin-um needs --field-guard")
     if args.field_guard:
-        if not args.policy.endswith(".pt"):
+        if not is_dqn:
             raise CellsimError("--field-guard only applies to a DQN checkpoint PATH.pt")
         options["field_guard"] = args.field_guard
         if args.guard_margin_um is not None:
@@ -110,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
         common.check_writable(args.per_episode, "--per-episode")
     policy = make_policy(args.policy, **options)
     obs_mode = args.obs
-    if obs_mode is not None and args.policy.endswith(".pt") and obs_mode != policy.obs_mode:
+    if obs_mode is not None and is_dqn and obs_mode != policy.obs_mode:
         raise CellsimError(
             f"--obs {obs_mode}: the checkpoint was trained on {policy.obs_mode} observations"
         )

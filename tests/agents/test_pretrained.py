@@ -31,8 +31,10 @@ def test_loaded_by_name_and_named_in_reports():
 def test_cli_evaluates_the_shipped_agent(capsys):
     from cellsim.cli import main
 
-    assert main(["evaluate", "--policy", "pretrained:state", "--episodes", "2", "--json"]) == 0
-    assert '"success_rate"' in capsys.readouterr().out
+    argv = ["evaluate", "--policy", "pretrained:state", "--episodes", "2", "--json"]
+    assert main([*argv, "--workers", "2"]) == 0
+    out = capsys.readouterr().out
+    assert '"success_rate"' in out and '"policy": "pretrained:state"' in out
 
 
 @pytest.mark.slow
