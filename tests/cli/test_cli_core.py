@@ -1,7 +1,9 @@
 """The CLI dispatcher and `cellsim record`: help, one-line errors, a real GIF."""
 
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
@@ -70,7 +72,10 @@ HELP_PAGES = [
 def test_help_pages_cite_no_missing_file_and_no_none_default(capsys, argv):
     text = _help(capsys, argv)
     assert "(default: None)" not in text
-    assert "DESIGN.md" not in text
+    root = Path(__file__).resolve().parents[2]
+    # a document the help points to (README.md, docs/NAME.md), not an output such as DIR/x.md
+    for cited in re.findall(r"(?<![\w/])(?:docs/[\w-]+|[A-Z][A-Z_]+)\.md\b", text):
+        assert (root / cited).is_file(), f"{' '.join(argv)} --help cites {cited}"
 
 
 def test_every_policy_is_offered_where_a_policy_is_chosen(capsys):
