@@ -61,20 +61,27 @@ class Expected:
         Expected position (x, y) [px]: the cytoplasm's centre or the injection pipette's tip.
     radius_um : float
         Largest distance from it at which the structure is accepted [µm].
+    diameter_um : float, optional
+        The structure's known outer diameter [µm], where a set-up knows it (its injection
+        needle): the needle's tip is then placed from its axis, not from one wall.
     """
 
     center_px: tuple[float, float]
     radius_um: float
+    diameter_um: float | None = None
 
     def __post_init__(self) -> None:
         if not (self.radius_um > 0 and all(math.isfinite(v) for v in self.center_px)):
             raise ValueError(f"Expected({self.center_px!r}, {self.radius_um!r}): need a finite"
                              " centre and a positive radius")  # fmt: skip
+        if self.diameter_um is not None and not self.diameter_um > 0:
+            raise ValueError(f"Expected: diameter_um = {self.diameter_um!r} must be positive")
 
     def scaled(self, f: float) -> Expected:
         """The same disc in an image resized by 1 / ``f`` (pixel centres kept)."""
         x, y = self.center_px
-        return Expected(((x + 0.5) / f - 0.5, (y + 0.5) / f - 0.5), self.radius_um)
+        return Expected(((x + 0.5) / f - 0.5, (y + 0.5) / f - 0.5), self.radius_um,
+                        self.diameter_um)  # fmt: skip
 
 
 @dataclass(frozen=True)

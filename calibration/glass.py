@@ -225,6 +225,14 @@ _NEEDLE_MAX_UM = 22.0
 """Widest needle: the farthest apart its two walls can be [µm]."""
 _NEEDLE_MIN_NEAR_UM = 10.0
 """The least evidence of a needle where a tracker expects it, even at the right border [µm]."""
+_TYPICAL_NEEDLE_UM = 6.0
+"""Outer diameter assumed for a needle whose width is not known (an ICSI needle) [µm]."""
+_AXIS_SHANK_UM = (4.0, 40.0)
+"""The walls' cross profile is averaged over this stretch of shank behind the bevel's heel [µm]."""
+_AXIS_MIN_SHANK_UM = 10.0
+"""Least length of shank in the image for that profile [µm]."""
+_AXIS_STEP_PX = 0.25
+"""Sampling step of that profile across the shank [px]."""
 _SHANK_FROM_UM = 5.0
 """The shank's contrast level is read from this far behind the coarse tip end [µm]: nearer, the
 ridge filter's blur of the taper lowers it, and the half level is reached only past the
@@ -283,14 +291,14 @@ def find_injection_pipette(
     if near is not None:
         near = near.scaled(k)
         g, x0, y0, min_um = _needle_band(g, s, near)
-    best: tuple[Any, ...] = (-np.inf, 0.0, 0.0, 0.0, None)
-    for sig_um in _NEEDLE_SIGMAS_UM:
-        best = max(best, _best_ray(_ridge(g, max(0.7, sig_um / s)), s), key=lambda b: b[0])
-    evidence_um, tip_x, tip_y, ang, contrast = best
+    ridges = [_ridge(g, max(0.7, sig_um / s)) for sig_um in _NEEDLE_SIGMAS_UM]
+    evidence_um, tip_x, tip_y, ang, contrast = _best_ray(ridges, s)
     if near is not None and contrast is not None:  # a tracked needle: the sub-pixel end
         end_x = _tip_end(contrast, tip_x, s)
         tip_y -= (end_x - tip_x) * math.tan(math.radians(ang))
         tip_x = end_x
+    if near is not None and near.diameter_um is not None:  # a set-up's needle of known width
+        tip_x, tip_y = _tip_on_outer_edge(g, s, (tip_x, tip_y), ang, near.diameter_um)
     evidence_um, tip_x, tip_y = evidence_um * s, tip_x + x0, tip_y + y0
     if evidence_um < min_um:
         raise DetectionError(
@@ -301,7 +309,8 @@ def find_injection_pipette(
         raise DetectionError(
             f"injection pipette not found within {near.radius_um:g} µm of where it was expected"
         )
-    d_px = 6.0 / s  # typical ICSI needle [µm]; the width is not measured
+    d_um = _TYPICAL_NEEDLE_UM if near is None or near.diameter_um is None else near.diameter_um
+    d_px = d_um / s
     ux, uy = math.cos(math.radians(ang)), -math.sin(math.radians(ang))
     ul = (tip_x + d_px * ux + d_px * uy, tip_y + d_px * uy - d_px * ux)
     return InjectionPipette(
@@ -310,6 +319,72 @@ def find_injection_pipette(
         outer_diameter_px=d_px * k,
         score=float(1.0 - math.exp(-evidence_um / _NEEDLE_MIN_LENGTH_UM)),
     )
+
+
+def _tip_on_outer_edge(
+    g: NDArray[np.float32], s: float, tip: tuple[float, float], ang_deg: float, d_um: float
+) -> tuple[float, float]:
+    """Move the tip across the shank onto the outer edge of its wall, for a known width.
+
+    The ridge that the rays follow is a wall's brightest or darkest line, which lies inside the
+    glass by an amount that depends on the glass and the illumination (1-4 µm). The needle's two
+    walls look alike, so the midpoint of their ridges is its axis whatever that inset, and the
+    outer edge of the tip's wall lies half the known diameter from the axis. Returns the tip
+    unchanged when the other wall is not seen (at least 30 % of the tip wall's contrast,
+    ``d_um`` - 9 to ``d_um`` + 1 µm across).
+    """
+    a = math.radians(ang_deg)
+    nx, ny = -math.sin(a), -math.cos(a)  # world "up" of the shank, in the image (y down)
+    vs, prof = _cross_profile(g, s, tip, ang_deg, d_um)
+    if prof is None:
+        return tip
+    step = _AXIS_STEP_PX
+    i0 = int(np.argmin(np.abs(vs)))
+    win = round(3.0 / s / step)
+    iw = max(0, i0 - win) + int(np.argmax(prof[max(0, i0 - win) : i0 + win + 1]))
+    other: tuple[int, float, int] | None = None
+    for side in (1, -1):
+        near, far = round((d_um - 9.0) / s / step), round((d_um + 1.0) / s / step)
+        j = np.arange(iw + side * near, iw + side * far, side)
+        j = j[(j >= 0) & (j < len(vs))]
+        if j.size:
+            k = int(j[np.argmax(prof[j])])
+            if other is None or prof[k] > other[1]:
+                other = (k, float(prof[k]), side)
+    if other is None or other[1] < 0.3 * float(prof[iw]):
+        return tip
+    axis_v = 0.5 * (vs[iw] + vs[other[0]])
+    edge_v = float(axis_v - other[2] * 0.5 * d_um / s)
+    return tip[0] + edge_v * nx, tip[1] + edge_v * ny
+
+
+def _cross_profile(
+    g: NDArray[np.float32], s: float, tip: tuple[float, float], ang_deg: float, d_um: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32] | None]:
+    """Ridge strength across the shank behind the bevel, offsets ``vs`` [px] from the tip's ray.
+
+    The profile is the absolute ridge response (:func:`_ridge` at 1 µm) against its median,
+    averaged along :data:`_AXIS_SHANK_UM` behind the heel (0.6 diameters behind the tip, the
+    bevel's length at the sharpest half-apex angle), over one diameter and 8 µm on either side of
+    the ray; None when less than :data:`_AXIS_MIN_SHANK_UM` of that stretch is in the image.
+    """
+    a = math.radians(ang_deg)
+    ux, uy = math.cos(a), -math.sin(a)
+    nx, ny = uy, -ux
+    reach = (d_um + 8.0) / s
+    vs = np.arange(-reach, reach + 1e-6, _AXIS_STEP_PX, dtype=np.float32)
+    t0, t1 = ((0.6 * d_um + v) / s for v in _AXIS_SHANK_UM)
+    tt, vv = np.meshgrid(np.arange(t0, t1, 1.0, dtype=np.float32), vs)
+    map_x = (tip[0] + tt * ux + vv * nx).astype(np.float32)
+    map_y = (tip[1] + tt * uy + vv * ny).astype(np.float32)
+    ridge = _ridge(g, max(0.7, 1.0 / s))
+    sh = cv2.remap(ridge, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                   borderValue=float("nan"))  # fmt: skip
+    inside = np.isfinite(sh).all(axis=0)  # the stretches of shank in the image
+    if inside.sum() * s < _AXIS_MIN_SHANK_UM:
+        return vs, None
+    prof = sh[:, inside].mean(axis=1)
+    return vs, np.abs(prof - np.median(prof)).astype(np.float32)
 
 
 def _needle_band(
@@ -345,45 +420,70 @@ def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
     return (r / mad).astype(np.float32)
 
 
-def _best_ray(ridge: NDArray[np.float32], s: float) -> tuple[Any, ...]:
-    """Best ray from the right border.
+def _best_ray(ridges: list[NDArray[np.float32]], s: float) -> tuple[Any, ...]:
+    """Best ray from the right border over the ridge maps of every filter scale.
 
     Returns (evidence [px], tip x, tip y [px], angle [deg], contrast): the contrast of the ray
-    against its sides at every x of the image (for :func:`_tip_end`).
+    against its sides at every x of the image (for :func:`_tip_end`). Of equal evidence, the
+    first scale's and the first angle's ray is kept.
     """
-    h, w = ridge.shape
+    h, w = ridges[0].shape
     strip = math.ceil(_FRAME_UM / s) + 1
     off = max(2, round(_NEEDLE_SIDE_UM / s))
     # a figure's frame line along the top or bottom border is a perfect ridge: rays get no
     # evidence there
-    ridge = ridge.copy()
-    ridge[: strip + 1] = ridge[-strip - 1 :] = np.nan
+    stack = np.dstack(ridges)
+    stack[: strip + 1] = stack[-strip - 1 :] = np.nan
     xa = w - 1 - strip
-    xs = np.arange(xa + 1, dtype=np.float32)
-    best: tuple[Any, ...] = (-np.inf, 0.0, 0.0, 0.0, None)
+    # column k of the sheared map is x = xa - k: the running sums go from the right border left
+    xs = np.arange(xa, -1, -1, dtype=np.float32)
     map_x = np.broadcast_to(xs, (h, len(xs))).astype(np.float32)
+    best = [(-np.inf, 0.0, 0.0, 0.0, None) for _ in ridges]
     for ang in _NEEDLE_ANGLES_DEG:
         # row r of the sheared map is the ray that meets x = xa at height r
         map_y = np.arange(h, dtype=np.float32)[:, None] + (xa - xs)[None, :] * np.float32(
             math.tan(math.radians(ang))
         )
-        sh = cv2.remap(ridge, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+        sh = cv2.remap(stack, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                        borderValue=float("nan"))  # fmt: skip
-        up, down = np.roll(sh, off, axis=0), np.roll(sh, -off, axis=0)
-        # a bright needle stands above both sides, a dark one below both
-        for contrast in (sh - np.fmax(up, down), np.fmin(up, down) - sh):
-            gain = np.nan_to_num(np.clip(contrast, -3.0, 3.0) - _NEEDLE_LEVEL, nan=-3.0)
-            run = np.cumsum(gain[:, ::-1], axis=1)  # from the right border leftward
-            j = np.argmax(run, axis=1)
-            v = run[np.arange(h), j]
-            v[: off + strip] = v[h - off - strip :] = -np.inf
-            r = int(np.argmax(v))
-            if v[r] > best[0]:
-                evidence = float(v[r])
-                r = _leftmost_wall(v, j, r, off, s)
-                tip_x = xa - int(j[r])
-                row = np.nan_to_num(contrast[r], nan=0.0)
-                best = (evidence, float(tip_x), float(map_y[r, tip_x]), float(ang), row)
+        sh = sh.reshape(h, len(xs), len(ridges))
+        for i in range(len(ridges)):
+            ray = _ray_evidence(np.ascontiguousarray(sh[:, :, i]), off, strip, s)
+            if ray is not None and ray[0] > best[i][0]:
+                evidence, r, j, contrast = ray
+                best[i] = (evidence, float(xa - j), float(map_y[r, j]), float(ang), contrast)
+    return max(best, key=lambda b: b[0])
+
+
+def _ray_evidence(
+    sh: NDArray[np.float32], off: int, strip: int, s: float
+) -> tuple[float, int, int, NDArray[np.float32]] | None:
+    """The best ray of one sheared ridge map (columns from the right border leftward).
+
+    Returns (evidence [px], row, column of the ray's end, the ray's contrast in the image's x
+    order), or None when no row can carry a needle.
+    """
+    h = sh.shape[0]
+    if h <= 2 * (off + strip):
+        return None
+    mid, up, down = sh[off : h - off], sh[: h - 2 * off], sh[2 * off :]
+    best: tuple[float, int, int, NDArray[np.float32]] | None = None
+    # a bright needle stands above both sides, a dark one below both
+    for contrast in (mid - np.fmax(up, down), np.fmin(up, down) - mid):
+        gain = np.clip(contrast, -3.0, 3.0) - np.float32(_NEEDLE_LEVEL)
+        gain[np.isnan(gain)] = -3.0
+        run = np.cumsum(gain, axis=1)
+        j = np.argmax(run, axis=1)
+        v = np.full(h, -np.inf)
+        v[off : h - off] = run[np.arange(h - 2 * off), j]
+        v[: off + strip] = v[h - off - strip :] = -np.inf
+        r = int(np.argmax(v))
+        if best is None or v[r] > best[0]:
+            jj = np.zeros(h, dtype=j.dtype)
+            jj[off : h - off] = j
+            r = _leftmost_wall(v, jj, r, off, s)
+            row = np.nan_to_num(contrast[r - off, ::-1], nan=0.0)
+            best = (float(v[r]), r, int(jj[r]), row)
     return best
 
 

@@ -24,7 +24,9 @@ The micrographs of an episode are read by one :class:`calibration.track.Tracker`
 within :data:`SETUP_CELL_GATE_UM` of where the set-up holds the cell (so a neighbouring oocyte
 is never taken for it), later ones near the track; the injection pipette is dead-reckoned from
 the commanded actions (:data:`cellsim.task.ACTION_DELTAS_UM`) and corrected by its detection.
-The needle's width is not measured: the set-up's is kept.
+The needle's width is not measured: the set-up's is known, and the detected tip is placed on its
+wall's outer edge from the needle's axis (the midpoint of its two walls), so that how the walls
+look under the episode's illumination does not shift it across the shank.
 
 Fallback when a structure is not found
 --------------------------------------
@@ -567,8 +569,10 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.renderer = MicrographRenderer(rng, self.species, margin_um=self.margin_um)
         if self.detector is None:
             expect = Expected(self.renderer.center_px, SETUP_CELL_GATE_UM)
+            needle_um = self.env.unwrapped.world.params.pipettes.injection_outer_diameter_um
             self._tracker = Tracker(self.renderer.um_per_px, species=self.species,
-                                    config=LOOP_TRACKING, expect_cell=expect)  # fmt: skip
+                                    config=LOOP_TRACKING, expect_cell=expect,
+                                    needle_diameter_um=needle_um)  # fmt: skip
         nominal = self.env.unwrapped.task.ranges.nominal()
         self._perception = Perception.default(nominal, self.renderer.center_px)
         self._stats = _EpisodeStats()

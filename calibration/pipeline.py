@@ -435,16 +435,16 @@ def _learned_polar_body(
 ) -> None:
     """Take the learned detector's polar body where the classical step found none (in place).
 
-    The network's polar body counts only at :data:`LEARNED_POLAR_BODY_SCORE` or above; its angle
-    is measured about the classical cytoplasm's centre, like every other step's. Without the
-    network's weights nothing changes.
+    The network's polar body (:func:`calibration.segment.learned_polar_body`, searched around the
+    classical cytoplasm and its angle measured about that centre, like every other step's)
+    counts only at :data:`LEARNED_POLAR_BODY_SCORE` or above. Without the network's weights
+    nothing changes.
     """
-    from calibration.segment import default_weights_path, detect_learned
+    from calibration.segment import default_weights_path, learned_polar_body
 
     if weights is None and not default_weights_path().is_file():
         return
-    learned, _ = detect_learned(g, s, weights=weights)
-    pb = learned.get("polar_body")
+    pb, _ = learned_polar_body(g, s, res["cytoplasm"], weights=weights)
     if pb is None or pb.score < LEARNED_POLAR_BODY_SCORE:
         if pb is not None:
             status["polar_body"] += (
@@ -452,9 +452,7 @@ def _learned_polar_body(
                 f" < {LEARNED_POLAR_BODY_SCORE}"
             )
         return
-    cx, cy = res["cytoplasm"].center_px
-    angle = math.degrees(math.atan2(-(pb.center_px[1] - cy), pb.center_px[0] - cx))
-    res["polar_body"] = dataclasses.replace(pb, angle_deg=180.0 if angle == -180.0 else angle)
+    res["polar_body"] = pb
     status["polar_body"] = "ok"
 
 

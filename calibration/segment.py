@@ -52,6 +52,7 @@ __all__ = [
     "default_weights_path",
     "detect_learned",
     "fit_structures",
+    "learned_polar_body",
     "normalise",
     "train_segmenter",
 ]
@@ -65,6 +66,10 @@ BG, CYTO, ZONA, HOLD, INJ, PB = range(N_CLASSES)
 TRAIN_SEED_TAG = 1
 """Training image ``i`` of seed ``s`` is drawn from ``numpy.random.default_rng([1, s, i])``."""
 SPECIES_CYCLE = ("porcine", "human", "mouse")
+POLAR_BODY_REACH_UM = 60.0
+"""Farthest a polar body's centre can be outside the cytoplasm [µm]."""
+_WINDOW_MARGIN_UM = 30.0
+"""Context around that reach that :func:`learned_polar_body` gives the network [µm]."""
 
 
 @dataclass(frozen=True)
@@ -242,6 +247,13 @@ def _build_unet(channels: tuple[int, ...]) -> Any:
     return _UNet()
 
 
+def _network_input(gray: NDArray[Any], factor: float) -> NDArray[np.float32]:
+    """The image resampled to the network scale by ``factor`` and normalised (:func:`normalise`)."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise ValueError(f"um_per_px: expected a positive number, got {factor!r}")
+    return normalise(_resample(_gray(gray), factor))
+
+
 def _pad_to(x: NDArray[np.float32], multiple: int) -> NDArray[np.float32]:
     """Pad at the bottom and right with zeros (the normalised median) to a multiple of sides."""
     h, w = x.shape
@@ -310,10 +322,11 @@ class Segmenter:
             Softmax probabilities; ``H' = round(H * f)``, ``W' = round(W * f)`` with
             ``f = um_per_px / net_um_per_px`` (:meth:`scale_factor`).
         """
-        if not (math.isfinite(um_per_px) and um_per_px > 0):
-            raise ValueError(f"um_per_px: expected a positive number, got {um_per_px!r}")
+        return self.forward(_network_input(gray, self.scale_factor(um_per_px)))
+
+    def forward(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Class probabilities of a normalised image at the network scale, shape (6, H, W)."""
         torch = _torch()
-        x = normalise(_resample(_gray(gray), self.scale_factor(um_per_px)))
         h, w = x.shape
         xp = _pad_to(x, self.net.multiple_px)
         threads = torch.get_num_threads()
@@ -649,9 +662,10 @@ class OnnxSegmenter:
 
     def predict(self, gray: NDArray[Any], um_per_px: float) -> NDArray[np.float32]:
         """Class probabilities at the network scale, as :meth:`Segmenter.predict`."""
-        if not (math.isfinite(um_per_px) and um_per_px > 0):
-            raise ValueError(f"um_per_px: expected a positive number, got {um_per_px!r}")
-        x = normalise(_resample(_gray(gray), self.scale_factor(um_per_px)))
+        return self.forward(_network_input(gray, self.scale_factor(um_per_px)))
+
+    def forward(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Class probabilities of a normalised image at the network scale, shape (6, H, W)."""
         h, w = x.shape
         xp = _pad_to(x, self.net.multiple_px)
         self._dnn.setInput(np.ascontiguousarray(xp[None, None], dtype=np.float32))
@@ -733,8 +747,13 @@ class _Maps:
         return (self.prob[list(classes)].sum(axis=0) > 0.5).astype(np.uint8)
 
 
-def _fine_maps(prob: NDArray[np.float32], shape: tuple[int, int], um: float, k_max: int) -> _Maps:
-    """Upsample the network-scale probabilities by an integer factor (bilinear)."""
+def _fine_maps(
+    prob: NDArray[np.float32], shape: tuple[float, float], um: float, k_max: int
+) -> _Maps:
+    """Upsample the network-scale probabilities by an integer factor (bilinear).
+
+    ``shape`` is the (H, W) the probabilities cover, in the input image's pixels.
+    """
     _, hn, wn = prob.shape
     k = int(np.clip(k_max // max(hn, wn), 1, 4))
     fine = np.stack([cv2.resize(p, (wn * k, hn * k), interpolation=cv2.INTER_LINEAR) for p in prob])
@@ -962,7 +981,7 @@ def _fit_polar_body(
     r = math.sqrt(comp.sum() / math.pi) + 0.5
     r_px = r * 0.5 * (maps.sx + maps.sy)
     d = math.hypot(x - cyto.center_px[0], y - cyto.center_px[1])
-    if d > cyto.radius_px + 60.0 / maps.um_per_px:
+    if d > cyto.radius_px + POLAR_BODY_REACH_UM / maps.um_per_px:
         return None, f"the candidate is {d * maps.um_per_px:.0f} µm from the cytoplasm centre"
     score = float(wgt.mean()) * _plausible(r_px * maps.um_per_px, cfg.polar_body_radius_um)
     if score < cfg.min_score:
@@ -972,6 +991,63 @@ def _fit_polar_body(
     pb = PolarBody(center_px=(float(x), float(y)), radius_px=float(r_px), angle_deg=ang,
                    score=score, method="learned")  # fmt: skip
     return pb, "ok"
+
+
+def learned_polar_body(
+    gray: NDArray[Any],
+    um_per_px: float,
+    cyto: Cytoplasm,
+    *,
+    weights: str | Path | None = None,
+    config: DetectConfig | None = None,
+) -> tuple[PolarBody | None, str]:
+    """The network's polar body about a cytoplasm found by other means (the classical step's).
+
+    Only the square around the cytoplasm that the polar body can lie in (its radius and
+    :data:`POLAR_BODY_REACH_UM`, plus the network's margin) is segmented, normalised as the
+    whole image is: the same probabilities there as :func:`detect_learned`'s, at a fraction of
+    its time.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W) or (H, W, 3)
+        The micrograph.
+    um_per_px : float
+        Its scale [µm / px].
+    cyto : calibration.detect.Cytoplasm
+        The cytoplasm, in the image's pixels: the angle is measured about its centre.
+    weights : path-like, optional
+        Checkpoint (default: the shipped network).
+    config : DetectConfig, optional
+        Thresholds and plausible sizes.
+
+    Returns
+    -------
+    polar_body : PolarBody or None
+        ``method="learned"``, in the image's pixels.
+    reason : str
+        ``"ok"``, or why none was found.
+    """
+    seg = _cached(weights)
+    f = seg.scale_factor(um_per_px)
+    x = _network_input(gray, f)
+    hn, wn = x.shape
+    sx, sy = gray.shape[1] / wn, gray.shape[0] / hn  # input px per network px
+    cx, cy = cyto.center_px
+    reach = (cyto.radius_px * um_per_px + POLAR_BODY_REACH_UM + _WINDOW_MARGIN_UM) / um_per_px
+    x0, x1 = max(0, math.floor((cx - reach) / sx)), min(wn, math.ceil((cx + reach) / sx) + 1)
+    y0, y1 = max(0, math.floor((cy - reach) / sy)), min(hn, math.ceil((cy + reach) / sy) + 1)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None, "the cytoplasm is at the image's edge"
+    prob = seg.forward(np.ascontiguousarray(x[y0:y1, x0:x1]))
+    cfg = config or DetectConfig()
+    maps = _fine_maps(prob, ((y1 - y0) * sy, (x1 - x0) * sx), um_per_px, cfg.fine_max_px)
+    local = dataclasses.replace(cyto, center_px=(cx - x0 * sx, cy - y0 * sy))
+    pb, why = _fit_polar_body(maps, local, cfg)
+    if pb is None:
+        return None, why
+    px, py = pb.center_px
+    return dataclasses.replace(pb, center_px=(px + x0 * sx, py + y0 * sy)), why
 
 
 def fit_structures(

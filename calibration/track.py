@@ -119,6 +119,9 @@ class Tracker:
     expect_cell : Expected, optional
         Where the cytoplasm's centre is searched while the track has none (the first frame, or
         after the cell was lost): where a set-up holds the cell. The whole image when None.
+    needle_diameter_um : float, optional
+        The injection needle's outer diameter where the set-up knows it [µm]: the tracked tip
+        is then placed from the needle's axis (:class:`calibration.detect.Expected`).
     """
 
     def __init__(
@@ -129,12 +132,14 @@ class Tracker:
         species: str = "porcine",
         config: TrackConfig | None = None,
         expect_cell: Expected | None = None,
+        needle_diameter_um: float | None = None,
     ) -> None:
         self.um_per_px = um_per_px
         self.method = method
         self.species = species
         self.config = config or TrackConfig()
         self.expect_cell = expect_cell
+        self.needle_diameter_um = needle_diameter_um
         self._last: dict[str, Any] = dict.fromkeys(STEPS)
         self._lost = dict.fromkeys(STEPS, 0)
         self._omega_deg = 0.0
@@ -193,7 +198,8 @@ class Tracker:
         lost = self._lost["injection_pipette"] > self.config.max_lost_frames
         if p is None or self.um_per_px is None or lost:
             return None
-        return Expected(self._predict("injection_pipette", p).tip_px, self.config.gate_tip_um)
+        tip = self._predict("injection_pipette", p).tip_px
+        return Expected(tip, self.config.gate_tip_um, self.needle_diameter_um)
 
     def _radius_range(self) -> tuple[float, float]:
         """The cytoplasm's radius range: near the previous radius once the track has one."""

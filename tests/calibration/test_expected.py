@@ -60,6 +60,24 @@ def test_no_needle_is_reported_far_from_its_prediction(crowded):
     assert "injection pipette not found" in det.status["injection_pipette"]
 
 
+def test_a_needle_of_known_width_is_placed_on_its_walls_outer_edge():
+    # the loop's bevelled 20 µm needle on 16 scenes, each with its own imaging style: the ridge
+    # the rays follow lies inside the glass by 1-4 µm depending on the style; from the axis
+    # between the two walls the tip is on the glass's edge
+    errors = []
+    for k in range(100, 116):
+        image, s, center, tip = _scene(k, k)
+        det = detect(image, s, cytoplasm_near=Expected(center, 40.0),
+                     tip_near=Expected(tip, 15.0, diameter_um=20.0))  # fmt: skip
+        if det.injection_pipette is not None:
+            errors.append(abs(det.injection_pipette.tip_px[1] - tip[1]) * s)
+            assert det.injection_pipette.outer_diameter_px * s == pytest.approx(20.0)
+    assert len(errors) >= 14
+    # measured: median 0.48 µm, p90 1.9 µm, max 2.3 (without the width: 1.1, 4.0, 5.2)
+    assert np.median(errors) <= 0.9
+    assert np.percentile(errors, 90) <= 2.6
+
+
 @pytest.mark.parametrize(
     ("center", "radius", "message"),
     [((float("nan"), 1.0), 5.0, "finite"), ((1.0, 1.0), 0.0, "positive")],
@@ -67,6 +85,8 @@ def test_no_needle_is_reported_far_from_its_prediction(crowded):
 def test_expected_is_validated(center, radius, message):
     with pytest.raises(ValueError, match=message):
         Expected(center, radius)
+    with pytest.raises(ValueError, match="diameter_um"):
+        Expected((1.0, 1.0), 5.0, diameter_um=0.0)
 
 
 # ------------------------------------------------------------------ dead reckoning, no images
