@@ -23,7 +23,8 @@ The micrographs of an episode are read by one :class:`calibration.track.Tracker`
 (:data:`LOOP_TRACKING`), as a rig would read its camera: the first frame's cytoplasm is searched
 within :data:`SETUP_CELL_GATE_UM` of where the set-up holds the cell (so a neighbouring oocyte
 is never taken for it), later ones near the track; the injection pipette is dead-reckoned from
-the commanded actions (:data:`cellsim.task.ACTION_DELTAS_UM`) and corrected by its detection.
+the commanded actions (:data:`cellsim.task.ACTION_DELTAS_UM`) and corrected by the running
+average of its detections (:meth:`calibration.track.Tracker.update`).
 The needle's width is not measured: the set-up's is known, and the detected tip is placed on its
 wall's outer edge from the needle's axis (the midpoint of its two walls), so that how the walls
 look under the episode's illumination does not shift it across the shank.

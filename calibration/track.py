@@ -65,8 +65,10 @@ class TrackConfig:
     gate_tip_um : float
         The injection pipette's tip is searched within this of its prediction [µm].
     needle_gain : float
-        Weight of the detected tip against the dead-reckoned one when the commanded moves are
-        known (:meth:`Tracker.update`), in (0, 1].
+        Least weight of a detected tip against the dead-reckoned one when the commanded moves
+        are known (:meth:`Tracker.update`), in (0, 1]: the k-th accepted detection weighs
+        ``max(1 / k, needle_gain)``, so the offset between the commanded and the seen tip is
+        averaged over the detections, then followed slowly (a manipulator's drift).
     max_lost_frames : int
         Frames a missing structure is predicted for before it is reported lost.
     radius_window : float
@@ -79,7 +81,7 @@ class TrackConfig:
     gate_center_um: float = 15.0
     gate_angle_deg: float = 35.0
     gate_tip_um: float = 15.0
-    needle_gain: float = 0.2
+    needle_gain: float = 0.05
     max_lost_frames: int = 5
     radius_window: float = 0.12
 
@@ -95,6 +97,14 @@ class TrackConfig:
             raise ValueError("TrackConfig: gates and the radius window must be positive")
         if self.max_lost_frames < 0:
             raise ValueError(f"TrackConfig.max_lost_frames = {self.max_lost_frames!r}: < 0")
+
+
+NEEDLE_CLEAR_UM = 5.0
+"""A dead-reckoned tip this close to the zona's edge, or inside it, is not corrected [µm]."""
+NEEDLE_GATE_UM = 5.0
+"""A locked track ignores detections farther than this from the dead-reckoned tip [µm]."""
+NEEDLE_LOCK = 10
+"""Accepted detections after which the dead-reckoned track is locked: gated, never restarted."""
 
 
 def _wrap_deg(a: float) -> float:
@@ -144,6 +154,7 @@ class Tracker:
         self._lost = dict.fromkeys(STEPS, 0)
         self._omega_deg = 0.0
         self._needle_shift_px = (0.0, 0.0)
+        self._needle_seen = 0  # detections averaged into the dead-reckoned tip
 
     def update(
         self, frame: NDArray[Any], needle_shift_px: tuple[float, float] | None = None
@@ -157,9 +168,12 @@ class Tracker:
         needle_shift_px : tuple of float, optional
             The injection pipette's commanded move since the previous frame [px], where the
             caller drives the manipulator. The tip is then dead-reckoned: predicted by the
-            move, corrected towards the detection by ``TrackConfig.needle_gain`` only, and not
-            at all while the tip is inside the zona (where the needle's end is hidden against
-            the zona and the detection stops at its edge); it is never lost.
+            move and corrected by the running average of the detections
+            (``TrackConfig.needle_gain``), not at all while the tip is inside the zona or within
+            :data:`NEEDLE_CLEAR_UM` of it (where the needle's end is hidden against the zona
+            and the detection stops at its edge), and never by a detection more than
+            :data:`NEEDLE_GATE_UM` from the prediction once :data:`NEEDLE_LOCK` detections
+            agree; it is never lost.
 
         Returns
         -------
@@ -196,6 +210,7 @@ class Tracker:
         """The disc the injection pipette's tip is searched in (None: the whole image)."""
         p = self._last["injection_pipette"]
         lost = self._lost["injection_pipette"] > self.config.max_lost_frames
+        lost = lost and not (self._dead_reckoning and self._needle_seen >= NEEDLE_LOCK)
         if p is None or self.um_per_px is None or lost:
             return None
         tip = self._predict("injection_pipette", p).tip_px
@@ -232,23 +247,33 @@ class Tracker:
         return out, "ok"
 
     def _dead_reckon_needle(self, new: Any, prev: Any, reason: str) -> tuple[Any, str]:
-        """The needle moved by its commanded move, corrected a little by its detection.
+        """The needle moved by its commanded move, corrected by the average of its detections.
 
-        A needle not seen near its prediction (outside the zona) for more than
-        ``max_lost_frames`` frames is searched in the whole image, and the track restarts
-        where it is found: a wrong first detection does not hold the track for ever.
+        Until the track is locked (:data:`NEEDLE_LOCK` detections), a needle not seen near its
+        prediction, clear of the zona, for more than ``max_lost_frames`` frames is searched in
+        the whole image, and the track restarts where it is found: a wrong first detection does
+        not hold the track for ever.
         """
         key = "injection_pipette"
         pred = self._predict(key, prev)
-        if new is not None and self._lost[key] > self.config.max_lost_frames:
-            self._last[key], self._lost[key] = new, 0
+        self._needle_seen = max(self._needle_seen, 1)  # the track's first detection
+        locked = self._needle_seen >= NEEDLE_LOCK
+        if new is not None and self._lost[key] > self.config.max_lost_frames and not locked:
+            self._last[key], self._lost[key], self._needle_seen = new, 0, 1
             return new, "ok"
-        inside = self._inside_zona(pred.tip_px)
-        if new is None or inside:
-            self._lost[key] += 0 if inside else 1
+        s = self.um_per_px or 1.0
+        if self._near_zona(pred.tip_px, NEEDLE_CLEAR_UM / s):
             self._last[key] = pred
-            return pred, f"dead-reckoned: {'the tip is inside the zona' if inside else reason}"
-        a = self.config.needle_gain
+            return pred, "dead-reckoned: the tip is at or inside the zona"
+        if new is not None and locked and math.dist(new.tip_px, pred.tip_px) * s > NEEDLE_GATE_UM:
+            reason = f"the detection is more than {NEEDLE_GATE_UM:g} µm from the track"
+            new = None
+        if new is None:
+            self._lost[key] += 1
+            self._last[key] = pred
+            return pred, f"dead-reckoned: {reason}"
+        self._needle_seen += 1
+        a = max(1.0 / self._needle_seen, self.config.needle_gain)
         blend = {
             f: tuple(
                 a * x + (1 - a) * y for x, y in zip(getattr(new, f), getattr(pred, f), strict=True)
@@ -258,13 +283,13 @@ class Tracker:
         self._last[key], self._lost[key] = dataclasses.replace(pred, **blend), 0
         return self._last[key], "ok"
 
-    def _inside_zona(self, xy_px: tuple[float, float]) -> bool:
-        """Whether a point lies inside the track's zona ellipse."""
+    def _near_zona(self, xy_px: tuple[float, float], margin_px: float) -> bool:
+        """Whether a point lies inside the track's zona ellipse grown by ``margin_px``."""
         z = self._last["zona"]
         if z is None:
             return False
         dx, dy = xy_px[0] - z.center_px[0], -(xy_px[1] - z.center_px[1])
-        return math.hypot(dx, dy) < float(z.radius_px(math.atan2(dy, dx)))
+        return math.hypot(dx, dy) < float(z.radius_px(math.atan2(dy, dx))) + margin_px
 
     def _plausible(self, key: str, new: Any, prev: Any) -> bool:
         """Whether a detection is within the gates of its prediction."""

@@ -120,36 +120,59 @@ class FakeDetect:
 
 
 def test_the_needle_is_dead_reckoned_from_its_commanded_moves(monkeypatch):
-    # the needle moves 2 px left per frame; its detections err by +3 px every other frame,
-    # and it is not found on frame 3
-    truth = [200.0 - 2.0 * i for i in range(6)]
-    seen = [_needle(x + (3.0 if i % 2 else 0.0)) for i, x in enumerate(truth)]
+    # the needle moves 2 px left per frame; its detections err by ±3 px at random, and it is
+    # not found on frame 3
+    rng = np.random.default_rng(0)
+    truth = [250.0 - 2.0 * i for i in range(40)]
+    seen = [_needle(x + rng.uniform(-3.0, 3.0)) for x in truth]
     seen[3] = None
     fake = FakeDetect(seen)
     monkeypatch.setattr(track, "detect", fake)
-    tracker = Tracker(1.0, config=TrackConfig(needle_gain=0.2))
+    tracker = Tracker(1.0)
     out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
-    out += [tracker.update(np.zeros((2, 2)), (-2.0, 0.0)) for _ in range(5)]
+    out += [tracker.update(np.zeros((2, 2)), (-2.0, 0.0)) for _ in range(39)]
     tips = [d.injection_pipette.tip_px[0] for d in out]
-    assert all(abs(t - x) <= 1.0 for t, x in zip(tips, truth, strict=True)), tips
     assert out[3].status["injection_pipette"].startswith("dead-reckoned: injection pipette")
     assert out[3].injection_pipette.tip_px[0] == pytest.approx(tips[2] - 2.0)
+    # the detections' errors average out: after 20 frames the tip is within 0.8 px (the
+    # detections' own spread is 1.7 px)
+    assert all(abs(t - x) <= 0.8 for t, x in zip(tips[20:], truth[20:], strict=True)), tips
     # from frame 1 on the detector was told where the tip was predicted
     assert fake.calls[0]["tip_near"] is None
     assert fake.calls[2]["tip_near"].center_px == pytest.approx((tips[1] - 2.0, 100.0))
 
 
-def test_inside_the_zona_the_detection_does_not_pull_the_tip(monkeypatch):
-    # the needle presses into the zona (edge at x = 160); the detector stops at the edge
-    truth = [163.0, 161.0, 159.0, 157.0]
-    monkeypatch.setattr(track, "detect", FakeDetect([_needle(163.0)] + [_needle(160.0)] * 3))
+def test_a_locked_needle_track_ignores_a_stray_detection(monkeypatch):
+    # after NEEDLE_LOCK agreeing detections, one 8 px off is ignored, and so are misses: the
+    # track is not searched for in the whole image again
+    seen = [_needle(250.0 - i) for i in range(track.NEEDLE_LOCK)] + [_needle(230.0)]
+    seen += [None] * 8
+    fake = FakeDetect(seen)
+    monkeypatch.setattr(track, "detect", fake)
     tracker = Tracker(1.0)
     out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
-    out += [tracker.update(np.zeros((2, 2)), (-2.0, 0.0)) for _ in range(3)]
+    out += [tracker.update(np.zeros((2, 2)), (-1.0, 0.0)) for _ in range(len(seen) - 1)]
+    tips = [d.injection_pipette.tip_px[0] for d in out]
+    assert tips == pytest.approx([250.0 - i for i in range(len(seen))])
+    assert "more than 5 µm from the track" in out[track.NEEDLE_LOCK].status["injection_pipette"]
+    assert all(c["tip_near"] is not None for c in fake.calls[1:])
+
+
+def test_at_the_zona_the_detection_does_not_pull_the_tip(monkeypatch):
+    # the needle presses into the zona (edge at x = 160); the detector stops at the edge; from
+    # within NEEDLE_CLEAR_UM of the edge on, only the commanded moves count
+    truth = [172.0, 168.0, 164.0, 160.0, 156.0]
+    seen = [_needle(172.0), _needle(169.0), _needle(163.0), _needle(160.0), _needle(160.0)]
+    monkeypatch.setattr(track, "detect", FakeDetect(seen))
+    tracker = Tracker(1.0)
+    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
+    out += [tracker.update(np.zeros((2, 2)), (-4.0, 0.0)) for _ in range(4)]
+    # frame 1: (169 + 168) / 2; from frame 2 on (predicted 164.5, 4.5 px from the edge) no pull
     assert [d.injection_pipette.tip_px[0] for d in out] == pytest.approx(
-        [163.0, 160.0 * 0.2 + 161.0 * 0.8, *(t - 0.2 for t in truth[2:])]
+        [172.0, 168.5, *(t + 0.5 for t in truth[2:])]
     )
-    assert out[-1].status["injection_pipette"] == "dead-reckoned: the tip is inside the zona"
+    status = out[-1].status["injection_pipette"]
+    assert status == "dead-reckoned: the tip is at or inside the zona"
 
 
 def test_without_commanded_moves_the_needle_is_smoothed_as_before(monkeypatch):
