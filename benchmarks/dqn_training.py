@@ -304,7 +304,7 @@ def main() -> None:
         for mode in modes:
             cfg = preset("fast", mode).replace(
                 pretrain_updates=100, train_env_steps=args.steps, learning_starts=500,
-                random_level_episodes=0, checkpoint_interval=10**6,
+                checkpoint_interval=10**6,
             )  # fmt: skip
             if cfg.state_estimator:
                 cfg = cfg.replace(estimator_updates=200)

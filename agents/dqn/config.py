@@ -159,6 +159,12 @@ class TrainConfig:
         "state observations: append the env's stroke memory (the depth that last turned the "
         "cell, its contact normal, the deepest press since)",
     )
+    perception_error: bool = _f(
+        False,
+        "state observations: train on a vision system's errors (per episode: the tip's offset,"
+        " the cell's size, the polar angle; cellsim.perception.PerceptionError), as an agent"
+        " meets them on a rig",
+    )
     # --- prior knowledge
     prior_step1: bool = _f(True, "step 1: pretrain on the demonstrations alone")
     prior_step2: bool = _f(True, "step 2: keep a share of demonstrations in every batch")
@@ -275,8 +281,6 @@ class TrainConfig:
     )
     checkpoint_interval: int = _f(10_000, "updates between checkpoints (and at the end)", lo=1)
     log_interval: int = _f(250, "updates between rows of losses.csv", lo=1)
-    random_level_episodes: int = _f(20, "random-policy episodes for the 'random' level of Fig. 5",
-                                    lo=0)  # fmt: skip
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -313,6 +317,7 @@ class TrainConfig:
             "randomize": self.randomize,
             "max_episode_steps": self.max_episode_steps,
             **({"stroke_memory": True} if self.stroke_memory else {}),
+            **({"perception_error": True} if self.perception_error else {}),
             **({"preset": self.species} if self.species != "porcine" else {}),
         }
 
@@ -332,7 +337,7 @@ class TrainConfig:
         kept = {}
         for key, value in values.items():
             if key in REMOVED_FIELDS:
-                if value != REMOVED_FIELDS[key][0]:
+                if REMOVED_FIELDS[key][0] is not ANY_VALUE and value != REMOVED_FIELDS[key][0]:
                     raise ValueError(_removed(key, value))
                 continue
             kept[key] = value
@@ -367,6 +372,8 @@ _RULES: tuple[tuple[Callable[[TrainConfig], bool], str, str], ...] = (
      "obs_mode = 'state' needs network = 'mlp'"),
     (lambda c: c.obs_mode == "state" and c.state_estimator, "state_estimator",
      "needs obs_mode = 'pixels'"),
+    (lambda c: c.obs_mode != "state" and c.perception_error, "perception_error",
+     "needs obs_mode = 'state'"),
     (lambda c: c.state_estimator and c.network != "mlp", "network",
      "state_estimator = true needs network = 'mlp'"),
     (lambda c: c.state_estimator and c.stack < 2, "stack",
@@ -383,6 +390,9 @@ _RULES: tuple[tuple[Callable[[TrainConfig], bool], str, str], ...] = (
      "needs greedy evaluations (their force steps the multiplier): set eval_interval_episodes > 0"),
 )  # fmt: skip
 """Rules that tie fields together: (is broken, field named in the error, the rule)."""
+
+ANY_VALUE = object()
+"""Marks a removed parameter whose every value behaves as this version does."""
 
 REMOVED_FIELDS: dict[str, tuple[Any, str]] = {
     "time_limit_min": (0.0, "budgets are in updates and env steps; cap the wall clock with"
@@ -406,8 +416,11 @@ REMOVED_FIELDS: dict[str, tuple[Any, str]] = {
     "estimator_tune_capacity": (20_000, _EXPERIMENT),
     "lift_explore_prob": (0.0, _EXPERIMENT),
     "margin_end_fraction": (1.0, _EXPERIMENT),
+    "random_level_episodes": (ANY_VALUE, "the random level of Fig. 5 is measured on"
+                                         " eval_episodes episodes; it never changed the weights"),
 }  # fmt: skip
-"""Parameters of earlier versions: name → (the value that behaves as this version does, why)."""
+"""Parameters of earlier versions: name → (the value that behaves as this version does, or
+:data:`ANY_VALUE` for one that did not change what is trained; why)."""
 
 
 def _removed(key: str, value: Any = None) -> str:
@@ -488,7 +501,6 @@ _FAST_COMMON: dict[str, Any] = {
     "margin_weight": 1.0,
     "learning_rate": 5e-4,
     "train_episodes": 0,
-    "random_level_episodes": 20,
     # demonstrations from an operator who, like the agent, cannot see the mechanics: the
     # expert's choices depend on E, μ, P, which no observation shows, and imitate badly
     "demo_policy": "probing-expert",

@@ -428,7 +428,7 @@ class Run:
         if path.is_file():
             return
         cfg = self.cfg
-        levels = {"random": random_levels(cfg.env_kwargs(), cfg.random_level_episodes, cfg.seed)}
+        levels = {"random": random_levels(cfg.env_kwargs(), cfg.eval_episodes, cfg.seed)}
         if self.demos is not None and "episode_return" in self.demos.data:
             levels["human"] = demo_levels(self.demos.data)
         atomic_write_text(path, json.dumps(levels, indent=2) + "\n")

@@ -21,7 +21,6 @@ TINY = [
     "--set", "hidden_sizes=32,32",
     "--set", "learning_starts=50",
     "--set", "log_interval=10",
-    "--set", "random_level_episodes=2",
     "--set", "buffer_size=5000",
     "--set", "eval_episodes=3",
 ]  # fmt: skip

@@ -62,7 +62,7 @@ def tiny_task(tmp_path, demos):
     cfg = preset("fast", "state").replace(
         hidden_sizes=(32, 32), pretrain_updates=20, train_env_steps=200,
         learning_starts=50, train_frequency=4, checkpoint_interval=1000, log_interval=10,
-        random_level_episodes=1, buffer_size=1000, eval_episodes=2,
+        buffer_size=1000, eval_episodes=2,
     )  # fmt: skip
     return SeedsTask(cfg, str(tmp_path / "runs"), str(demos), eval_episodes=2, eval_seed=77)
 
@@ -108,7 +108,7 @@ def test_train_seeds_command_writes_one_report_and_resumes(tmp_path, demos, caps
             "--out", str(out), "--seeds", "3,4", "--workers", "2", "--eval-episodes", "2",
             "--set", "pretrain_updates=20", "--set", "train_env_steps=200",
             "--set", "learning_starts=50", "--set", "hidden_sizes=32,32",
-            "--set", "eval_episodes=2", "--set", "random_level_episodes=1"]  # fmt: skip
+            "--set", "eval_episodes=2"]  # fmt: skip
     assert main([*argv, "--json"]) == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [r["seed"] for r in report["seeds"]] == [3, 4]

@@ -379,7 +379,6 @@ TINY_PIXELS = {
     "train_env_steps": 600,
     "learning_starts": 100,
     "checkpoint_interval": 40,
-    "random_level_episodes": 1,
     "buffer_size": 2000,
     "eval_interval_episodes": 1,
     "eval_episodes": 2,

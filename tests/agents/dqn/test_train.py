@@ -27,7 +27,6 @@ TINY = {
     "train_frequency": 4,
     "checkpoint_interval": 40,
     "log_interval": 10,
-    "random_level_episodes": 2,
     "buffer_size": 2000,
     "eval_episodes": 3,
 }
@@ -50,7 +49,6 @@ def test_learns_to_rotate_far_better_than_random(tmp_path, expert_demos):
         learning_starts=500,
         train_frequency=4,
         checkpoint_interval=10**6,
-        random_level_episodes=5,
     )
     result = train(cfg, tmp_path / "run", demos=expert_demos)
     policy = load_policy(result.checkpoint, threads=None)
