@@ -43,9 +43,7 @@ def make_env(stack: int = 4, **kwargs: Any) -> Any:
         Arguments of :class:`cellsim.env.CellRotationEnv` (``obs_mode``, ``render_mode``,
         ``ranges``, ``randomize``, ``reward_weights``, ``max_episode_steps``, ``preset``,
         ``stroke_memory``, ``channel_axis``). ``channel_axis=True`` is for an unstacked pixel env
-        (``stack=1``): a stack already is the frames' channel axis. ``perception_error=True``
-        (state observations) puts :class:`cellsim.perception.PerceptionError` under the stack:
-        the state as an imperfect vision system reads it.
+        (``stack=1``): a stack already is the frames' channel axis.
 
     Returns
     -------
@@ -68,10 +66,5 @@ def make_env(stack: int = 4, **kwargs: Any) -> Any:
         # not pass it on; the env counts its steps itself, so it goes in through the spec
         steps = kwargs.pop("max_episode_steps")
         spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_episode_steps": steps})
-    perception_error = bool(kwargs.pop("perception_error", False))
     env = gym.make(spec, **kwargs)
-    if perception_error:
-        from cellsim.perception import PerceptionError
-
-        env = PerceptionError(env)
     return FrameStackObservation(env, int(stack)) if int(stack) > 1 else env

@@ -25,7 +25,7 @@ PACKAGES = ("cellsim", "agents", "calibration")
 CORE = {
     f"cellsim.{m}" for m in ("params", "mechanics", "world", "task", "scene", "errors", "fileio")
 }
-ENV = {"cellsim", "cellsim.env", "cellsim.perception", "cellsim.render", "cellsim.video"}
+ENV = {"cellsim", "cellsim.env", "cellsim.render", "cellsim.video"}
 APP_PREFIXES = ("cellsim.cli", "cellsim.commands", "cellsim.sweep")
 
 RANK = {"core": 0, "env": 1, "agents": 2, "calibration": 2, "app": 3}

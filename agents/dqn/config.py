@@ -159,12 +159,6 @@ class TrainConfig:
         "state observations: append the env's stroke memory (the depth that last turned the "
         "cell, its contact normal, the deepest press since)",
     )
-    perception_error: bool = _f(
-        False,
-        "state observations: train on a vision system's errors (per episode: the tip's offset,"
-        " the cell's size, the polar angle; cellsim.perception.PerceptionError), as an agent"
-        " meets them on a rig",
-    )
     # --- prior knowledge
     prior_step1: bool = _f(True, "step 1: pretrain on the demonstrations alone")
     prior_step2: bool = _f(True, "step 2: keep a share of demonstrations in every batch")
@@ -317,7 +311,6 @@ class TrainConfig:
             "randomize": self.randomize,
             "max_episode_steps": self.max_episode_steps,
             **({"stroke_memory": True} if self.stroke_memory else {}),
-            **({"perception_error": True} if self.perception_error else {}),
             **({"preset": self.species} if self.species != "porcine" else {}),
         }
 
@@ -372,8 +365,6 @@ _RULES: tuple[tuple[Callable[[TrainConfig], bool], str, str], ...] = (
      "obs_mode = 'state' needs network = 'mlp'"),
     (lambda c: c.obs_mode == "state" and c.state_estimator, "state_estimator",
      "needs obs_mode = 'pixels'"),
-    (lambda c: c.obs_mode != "state" and c.perception_error, "perception_error",
-     "needs obs_mode = 'state'"),
     (lambda c: c.state_estimator and c.network != "mlp", "network",
      "state_estimator = true needs network = 'mlp'"),
     (lambda c: c.state_estimator and c.stack < 2, "stack",
