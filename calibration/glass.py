@@ -432,8 +432,9 @@ def _best_ray(ridges: list[NDArray[np.float32]], s: float) -> tuple[Any, ...]:
     off = max(2, round(_NEEDLE_SIDE_UM / s))
     # a figure's frame line along the top or bottom border is a perfect ridge: rays get no
     # evidence there
-    stack = np.dstack(ridges)
-    stack[: strip + 1] = stack[-strip - 1 :] = np.nan
+    ridges = [r.copy() for r in ridges]
+    for r in ridges:
+        r[: strip + 1] = r[-strip - 1 :] = np.nan
     xa = w - 1 - strip
     # column k of the sheared map is x = xa - k: the running sums go from the right border left
     xs = np.arange(xa, -1, -1, dtype=np.float32)
@@ -444,11 +445,10 @@ def _best_ray(ridges: list[NDArray[np.float32]], s: float) -> tuple[Any, ...]:
         map_y = np.arange(h, dtype=np.float32)[:, None] + (xa - xs)[None, :] * np.float32(
             math.tan(math.radians(ang))
         )
-        sh = cv2.remap(stack, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                       borderValue=float("nan"))  # fmt: skip
-        sh = sh.reshape(h, len(xs), len(ridges))
-        for i in range(len(ridges)):
-            ray = _ray_evidence(np.ascontiguousarray(sh[:, :, i]), off, strip, s)
+        for i, ridge in enumerate(ridges):
+            sh = cv2.remap(ridge, map_x, map_y, cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))  # fmt: skip
+            ray = _ray_evidence(sh, off, strip, s)
             if ray is not None and ray[0] > best[i][0]:
                 evidence, r, j, contrast = ray
                 best[i] = (evidence, float(xa - j), float(map_y[r, j]), float(ang), contrast)
@@ -460,8 +460,9 @@ def _ray_evidence(
 ) -> tuple[float, int, int, NDArray[np.float32]] | None:
     """The best ray of one sheared ridge map (columns from the right border leftward).
 
-    Returns (evidence [px], row, column of the ray's end, the ray's contrast in the image's x
-    order), or None when no row can carry a needle.
+    Returns (evidence [px] of the best row, the row of the wall that ends at the tip
+    (:func:`_leftmost_wall`), the column of its end, its contrast in the image's x order), or
+    None when no row can carry a needle.
     """
     h = sh.shape[0]
     if h <= 2 * (off + strip):
@@ -479,11 +480,12 @@ def _ray_evidence(
         v[: off + strip] = v[h - off - strip :] = -np.inf
         r = int(np.argmax(v))
         if best is None or v[r] > best[0]:
+            evidence = float(v[r])
             jj = np.zeros(h, dtype=j.dtype)
             jj[off : h - off] = j
             r = _leftmost_wall(v, jj, r, off, s)
             row = np.nan_to_num(contrast[r - off, ::-1], nan=0.0)
-            best = (float(v[r]), r, int(jj[r]), row)
+            best = (evidence, r, int(jj[r]), row)
     return best
 
 
