@@ -98,9 +98,9 @@ SETUP_CELL_GATE_UM = 40.0
 """How far from where the set-up holds it the cell's cytoplasm is searched on an episode's first
 frame [µm]: the held cell, not a neighbour."""
 
-LOOP_TRACKING = TrackConfig(smoothing=0.2)
+LOOP_TRACKING = TrackConfig(smoothing=0.2, held_cell=True)
 """The loop's tracking: a held cell keeps its size and place, so its fits are averaged over more
-frames than in a video."""
+frames than in a video, and its zona over every frame where the needle is clear of it."""
 
 TRACKED = ("zona", "polar_body", "injection_pipette", "holding_pipette")
 """Structures the observation is built from; each falls back to its last detection."""

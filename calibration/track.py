@@ -73,6 +73,11 @@ class TrackConfig:
         Frames a missing structure is predicted for before it is reported lost.
     radius_window : float
         The cytoplasm is searched at radii within this fraction of the previous radius.
+    held_cell : bool
+        The cell is held in place (a rig's holding pipette): the zona's centre and semi-axes are
+        the average of its detections (the k-th weighs 1/k), and a detection while the needle's
+        tip is within :data:`HELD_CLEAR_UM` of the zona, where the glass hides and dents its
+        outline, is not used.
     """
 
     smoothing: float = 0.6
@@ -84,6 +89,7 @@ class TrackConfig:
     needle_gain: float = 0.05
     max_lost_frames: int = 5
     radius_window: float = 0.12
+    held_cell: bool = False
 
     def __post_init__(self) -> None:
         for name in ("smoothing", "angle_gain", "needle_gain"):
@@ -103,6 +109,8 @@ NEEDLE_CLEAR_UM = 5.0
 """A dead-reckoned tip this close to the zona's edge, or inside it, is not corrected [µm]."""
 NEEDLE_GATE_UM = 5.0
 """A locked track ignores detections farther than this from the dead-reckoned tip [µm]."""
+HELD_CLEAR_UM = 10.0
+"""A held cell's zona is not updated while the needle's tip is this close to it [µm]."""
 NEEDLE_LOCK = 10
 """Accepted detections after which the dead-reckoned track is locked: gated, never restarted."""
 
@@ -155,6 +163,7 @@ class Tracker:
         self._omega_deg = 0.0
         self._needle_shift_px = (0.0, 0.0)
         self._needle_seen = 0  # detections averaged into the dead-reckoned tip
+        self._zona_seen = 0  # detections averaged into a held cell's zona
 
     def update(
         self, frame: NDArray[Any], needle_shift_px: tuple[float, float] | None = None
@@ -230,6 +239,8 @@ class Tracker:
         prev = self._last[key]
         if key == "injection_pipette" and self._dead_reckoning and prev is not None:
             return self._dead_reckon_needle(new, prev, reason)
+        if key == "zona" and self.config.held_cell and prev is not None:
+            return self._hold_zona(new, prev, reason)
         if new is not None and prev is not None and not self._plausible(key, new, prev):
             reason = f"{key.replace('_', ' ')} jumped away from its track"
             new = None
@@ -282,6 +293,24 @@ class Tracker:
         }
         self._last[key], self._lost[key] = dataclasses.replace(pred, **blend), 0
         return self._last[key], "ok"
+
+    def _hold_zona(self, new: Any, prev: Any, reason: str) -> tuple[Any, str]:
+        """A held cell's zona: the average of its detections, none while the needle is at it."""
+        tip = self._last["injection_pipette"]
+        s = self.um_per_px or 1.0
+        if tip is not None and self._near_zona(tip.tip_px, HELD_CLEAR_UM / s):
+            return prev, "kept: the needle is at the zona"
+        if new is None:
+            return prev, f"kept: {reason}"
+        self._zona_seen = max(self._zona_seen, 1) + 1  # the track's first detection counts
+        a = 1.0 / self._zona_seen
+        mean = {
+            f: tuple(a * x + (1 - a) * y for x, y in zip(getattr(new, f), getattr(prev, f),
+                                                          strict=True))
+            for f in ("center_px", "axes_px")
+        }  # fmt: skip
+        self._last["zona"] = dataclasses.replace(new, **mean)
+        return self._last["zona"], "ok"
 
     def _near_zona(self, xy_px: tuple[float, float], margin_px: float) -> bool:
         """Whether a point lies inside the track's zona ellipse grown by ``margin_px``."""

@@ -194,3 +194,28 @@ def test_a_wrong_first_needle_does_not_hold_the_track(monkeypatch):
     assert tips[:7] == [250.0] * 7
     assert all(d.status["injection_pipette"].startswith("dead-reckoned") for d in out[1:7])
     assert tips[7:] == [200.0, 200.0] and out[7].status["injection_pipette"] == "ok"
+
+
+def test_a_held_cells_zona_is_averaged_and_not_read_under_the_needle(monkeypatch):
+    # the zona's detections scatter by ±4 px about the truth (radius 60 at x = 100); once the
+    # needle's tip is within HELD_CLEAR_UM of it, a dented outline (radius 50) is not used
+    rng = np.random.default_rng(1)
+    tips = [260.0 - 10.0 * i for i in range(10)] + [165.0] * 4  # the last four at the zona
+    dets = []
+    for i, x in enumerate(tips):
+        r = 50.0 if i >= 10 else 60.0 + rng.uniform(-4.0, 4.0)
+        zona = Zona(center_px=(100.0 + rng.uniform(-2.0, 2.0), 100.0), axes_px=(r, r),
+                    angle_deg=0.0)  # fmt: skip
+        dets.append(Detection(1.0, (300, 300), cytoplasm=Cytoplasm((100.0, 100.0), 45.0),
+                              zona=zona, injection_pipette=_needle(x),
+                              status=dict.fromkeys(STEPS, "ok")))  # fmt: skip
+    monkeypatch.setattr(track, "detect", lambda *a, **k: dets.pop(0))
+    tracker = Tracker(1.0, config=TrackConfig(held_cell=True))
+    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
+    out += [tracker.update(np.zeros((2, 2)), (x1 - x0, 0.0)) for x0, x1 in zip(tips, tips[1:])]
+    radii = [d.zona.axes_px[0] for d in out]
+    assert abs(radii[9] - 60.0) <= 1.5  # the average of ten scattered fits
+    assert radii[10:] == [radii[9]] * 4  # the needle at the zona: kept, not dented
+    assert out[-1].status["zona"] == "kept: the needle is at the zona"
+    plain = TrackConfig()
+    assert not plain.held_cell
