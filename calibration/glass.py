@@ -344,8 +344,8 @@ def _tip_on_outer_edge(
     iw = max(0, i0 - win) + int(np.argmax(prof[max(0, i0 - win) : i0 + win + 1]))
     other: tuple[int, float, int] | None = None
     for side in (1, -1):
-        near, far = round((d_um - 9.0) / s / step), round((d_um + 1.0) / s / step)
-        j = np.arange(iw + side * near, iw + side * far, side)
+        lo, hi = round((d_um - 9.0) / s / step), round((d_um + 1.0) / s / step)
+        j = np.arange(iw + side * lo, iw + side * hi, side)
         j = j[(j >= 0) & (j < len(vs))]
         if j.size:
             k = int(j[np.argmax(prof[j])])

@@ -1004,9 +1004,9 @@ def learned_polar_body(
     """The network's polar body about a cytoplasm found by other means (the classical step's).
 
     Only the square around the cytoplasm that the polar body can lie in (its radius and
-    :data:`POLAR_BODY_REACH_UM`, plus the network's margin) is segmented, normalised as the
-    whole image is: the same probabilities there as :func:`detect_learned`'s, at a fraction of
-    its time.
+    :data:`POLAR_BODY_REACH_UM`, plus 30 µm of context) is segmented, normalised as the whole
+    image is: nearly the probabilities of :func:`detect_learned` there (on 200 generated images
+    the polar body differed on 3), at a fraction of its time.
 
     Parameters
     ----------

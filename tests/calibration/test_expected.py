@@ -5,6 +5,7 @@ the detector is told where to look (:class:`calibration.detect.Expected`), and t
 predicts the needle from its commanded moves.
 """
 
+import itertools
 import math
 
 import numpy as np
@@ -212,7 +213,8 @@ def test_a_held_cells_zona_is_averaged_and_not_read_under_the_needle(monkeypatch
     monkeypatch.setattr(track, "detect", lambda *a, **k: dets.pop(0))
     tracker = Tracker(1.0, config=TrackConfig(held_cell=True))
     out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
-    out += [tracker.update(np.zeros((2, 2)), (x1 - x0, 0.0)) for x0, x1 in zip(tips, tips[1:])]
+    moves = [(x1 - x0, 0.0) for x0, x1 in itertools.pairwise(tips)]
+    out += [tracker.update(np.zeros((2, 2)), move) for move in moves]
     radii = [d.zona.axes_px[0] for d in out]
     assert abs(radii[9] - 60.0) <= 1.5  # the average of ten scattered fits
     assert radii[10:] == [radii[9]] * 4  # the needle at the zona: kept, not dented
