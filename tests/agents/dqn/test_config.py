@@ -174,6 +174,12 @@ def test_removed_parameters_are_named_and_old_configs_load_where_they_were_off()
     assert TrainConfig.from_dict(saved) == preset("fast", "state")
     with pytest.raises(ValueError, match=r"ema_tau = 0\.01 was removed"):
         TrainConfig.from_dict({**saved, "ema_tau": 0.01})
+    # a parameter that never changed the weights loads at any value, and cannot be set
+    for episodes in (0, 20, 7):
+        old = {**saved, "random_level_episodes": episodes}
+        assert TrainConfig.from_dict(old) == preset("fast", "state")
+    with pytest.raises(ValueError, match="random_level_episodes was removed"):
+        preset("fast", "state").replace(random_level_episodes=20)
 
 
 def test_the_default_turn_reading_is_the_kept_one_and_one_thread_is_the_default():
