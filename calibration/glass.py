@@ -298,7 +298,7 @@ def find_injection_pipette(
         tip_y -= (end_x - tip_x) * math.tan(math.radians(ang))
         tip_x = end_x
     if near is not None and near.diameter_um is not None:  # a set-up's needle of known width
-        tip_x, tip_y = _tip_on_outer_edge(g, s, (tip_x, tip_y), ang, near.diameter_um)
+        tip_x, tip_y = _tip_on_outer_edge(ridges[0], s, (tip_x, tip_y), ang, near.diameter_um)
     evidence_um, tip_x, tip_y = evidence_um * s, tip_x + x0, tip_y + y0
     if evidence_um < min_um:
         raise DetectionError(
@@ -322,9 +322,11 @@ def find_injection_pipette(
 
 
 def _tip_on_outer_edge(
-    g: NDArray[np.float32], s: float, tip: tuple[float, float], ang_deg: float, d_um: float
+    ridge: NDArray[np.float32], s: float, tip: tuple[float, float], ang_deg: float, d_um: float
 ) -> tuple[float, float]:
     """Move the tip across the shank onto the outer edge of its wall, for a known width.
+
+    ``ridge`` is the ridge response at 1 µm (:func:`_ridge`, the finer of the search's scales).
 
     The ridge that the rays follow is a wall's brightest or darkest line, which lies inside the
     glass by an amount that depends on the glass and the illumination (1-4 µm). The needle's two
@@ -335,7 +337,7 @@ def _tip_on_outer_edge(
     """
     a = math.radians(ang_deg)
     nx, ny = -math.sin(a), -math.cos(a)  # world "up" of the shank, in the image (y down)
-    vs, prof = _cross_profile(g, s, tip, ang_deg, d_um)
+    vs, prof = _cross_profile(ridge, s, tip, ang_deg, d_um)
     if prof is None:
         return tip
     step = _AXIS_STEP_PX
@@ -359,11 +361,11 @@ def _tip_on_outer_edge(
 
 
 def _cross_profile(
-    g: NDArray[np.float32], s: float, tip: tuple[float, float], ang_deg: float, d_um: float
+    ridge: NDArray[np.float32], s: float, tip: tuple[float, float], ang_deg: float, d_um: float
 ) -> tuple[NDArray[np.float32], NDArray[np.float32] | None]:
     """Ridge strength across the shank behind the bevel, offsets ``vs`` [px] from the tip's ray.
 
-    The profile is the absolute ridge response (:func:`_ridge` at 1 µm) against its median,
+    The profile is the absolute ridge response (``ridge``) against its median,
     averaged along :data:`_AXIS_SHANK_UM` behind the heel (0.6 diameters behind the tip, the
     bevel's length at the sharpest half-apex angle), over one diameter and 8 µm on either side of
     the ray; None when less than :data:`_AXIS_MIN_SHANK_UM` of that stretch is in the image.
@@ -377,7 +379,6 @@ def _cross_profile(
     tt, vv = np.meshgrid(np.arange(t0, t1, 1.0, dtype=np.float32), vs)
     map_x = (tip[0] + tt * ux + vv * nx).astype(np.float32)
     map_y = (tip[1] + tt * uy + vv * ny).astype(np.float32)
-    ridge = _ridge(g, max(0.7, 1.0 / s))
     sh = cv2.remap(ridge, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                    borderValue=float("nan"))  # fmt: skip
     inside = np.isfinite(sh).all(axis=0)  # the stretches of shank in the image

@@ -115,6 +115,14 @@ NEEDLE_LOCK = 10
 """Accepted detections after which the dead-reckoned track is locked: gated, never restarted."""
 
 
+def _mix(a: float, new: Any, old: Any, names: tuple[str, ...]) -> dict[str, tuple[float, ...]]:
+    """``a * new + (1 - a) * old`` of the tuple fields ``names`` of two detections."""
+    return {
+        f: tuple(a * x + (1 - a) * y for x, y in zip(getattr(new, f), getattr(old, f), strict=True))
+        for f in names
+    }
+
+
 def _wrap_deg(a: float) -> float:
     """An angle difference wrapped to (-180, 180] [deg]."""
     a = (a + 180.0) % 360.0 - 180.0
@@ -285,12 +293,7 @@ class Tracker:
             return pred, f"dead-reckoned: {reason}"
         self._needle_seen += 1
         a = max(1.0 / self._needle_seen, self.config.needle_gain)
-        blend = {
-            f: tuple(
-                a * x + (1 - a) * y for x, y in zip(getattr(new, f), getattr(pred, f), strict=True)
-            )
-            for f in ("tip_px", "upper_left_px")
-        }
+        blend = _mix(a, new, pred, ("tip_px", "upper_left_px"))
         self._last[key], self._lost[key] = dataclasses.replace(pred, **blend), 0
         return self._last[key], "ok"
 
@@ -303,12 +306,7 @@ class Tracker:
         if new is None:
             return prev, f"kept: {reason}"
         self._zona_seen = max(self._zona_seen, 1) + 1  # the track's first detection counts
-        a = 1.0 / self._zona_seen
-        mean = {
-            f: tuple(a * x + (1 - a) * y for x, y in zip(getattr(new, f), getattr(prev, f),
-                                                          strict=True))
-            for f in ("center_px", "axes_px")
-        }  # fmt: skip
+        mean = _mix(1.0 / self._zona_seen, new, prev, ("center_px", "axes_px"))
         self._last["zona"] = dataclasses.replace(new, **mean)
         return self._last["zona"], "ok"
 
