@@ -237,6 +237,10 @@ _SHANK_FROM_UM = 5.0
 """The shank's contrast level is read from this far behind the coarse tip end [µm]: nearer, the
 ridge filter's blur of the taper lowers it, and the half level is reached only past the
 glass's end (a bias towards −x)."""
+_SHANK_TO_UM = 40.0
+"""... and up to this far [µm]: past how far beyond the glass a coarse end can lie."""
+_TIP_GAP_UM = 3.0
+"""The glass ends where its contrast stays below half the shank's for this long [µm]."""
 
 
 def find_injection_pipette(
@@ -264,9 +268,9 @@ def find_injection_pipette(
         The cytoplasm and the zona (unused; accepted for a uniform interface).
     near : Expected, optional
         Where a tracker expects the tip: only the band of rays that can end there is read, the
-        tip must lie in the disc, a needle whose predicted tip is close to the right border
-        needs only half of the glass visible up to it (not the 45 µm of a needle found anywhere),
-        and the tip is put where the needle's contrast falls to half (:func:`_tip_end`).
+        tip must lie in the disc, a needle whose tip is close to the right border needs only
+        half of the glass visible up to it (not the 45 µm of a needle found anywhere), and the
+        tip is put where the needle's contrast falls to half (:func:`_tip_end`).
 
     Returns
     -------
@@ -287,12 +291,14 @@ def find_injection_pipette(
     )
     k = w0 / g.shape[1]
     s = um_per_px * k
-    x0, y0, min_um = 0, 0, _NEEDLE_MIN_LENGTH_UM
+    x0, y0, w = 0, 0, g.shape[1]
     if near is not None:
         near = near.scaled(k)
-        g, x0, y0, min_um = _needle_band(g, s, near)
+        g, x0, y0 = _needle_band(g, s, near)
     ridges = [_ridge(g, max(0.7, sig_um / s)) for sig_um in _NEEDLE_SIGMAS_UM]
-    evidence_um, tip_x, tip_y, ang, contrast = _best_ray(ridges, s)
+    disc = None if near is None else (near.center_px[0] - x0, near.center_px[1] - y0,
+                                      near.radius_um / s)  # fmt: skip
+    evidence_um, tip_x, tip_y, ang, contrast = _best_ray(ridges, s, disc)
     if near is not None and contrast is not None:  # a tracked needle: the sub-pixel end
         end_x = _tip_end(contrast, tip_x, s)
         tip_y -= (end_x - tip_x) * math.tan(math.radians(ang))
@@ -300,6 +306,10 @@ def find_injection_pipette(
     if near is not None and near.diameter_um is not None:  # a set-up's needle of known width
         tip_x, tip_y = _tip_on_outer_edge(ridges[0], s, (tip_x, tip_y), ang, near.diameter_um)
     evidence_um, tip_x, tip_y = evidence_um * s, tip_x + x0, tip_y + y0
+    min_um = _NEEDLE_MIN_LENGTH_UM
+    if near is not None:  # half the glass visible from the tip to the border
+        visible_um = (w - 1 - tip_x) * s
+        min_um = min(_NEEDLE_MIN_LENGTH_UM, max(0.5 * visible_um, _NEEDLE_MIN_NEAR_UM))
     if evidence_um < min_um:
         raise DetectionError(
             "injection pipette not found: no straight thin line enters from the right border"
@@ -332,8 +342,10 @@ def _tip_on_outer_edge(
     glass by an amount that depends on the glass and the illumination (1-4 µm). The needle's two
     walls look alike, so the midpoint of their ridges is its axis whatever that inset, and the
     outer edge of the tip's wall lies half the known diameter from the axis. Returns the tip
-    unchanged when the other wall is not seen (at least 30 % of the tip wall's contrast,
-    ``d_um`` - 9 to ``d_um`` + 1 µm across).
+    unchanged when the other wall is not seen ``d_um`` - 9 to ``d_um`` + 1 µm across: at least
+    30 % of the tip wall's contrast, or a fainter line (some illuminations show one wall
+    only faintly) at four times the profile's median and three times the best on the
+    opposite side.
     """
     a = math.radians(ang_deg)
     nx, ny = -math.sin(a), -math.cos(a)  # world "up" of the shank, in the image (y down)
@@ -344,19 +356,26 @@ def _tip_on_outer_edge(
     i0 = int(np.argmin(np.abs(vs)))
     win = round(3.0 / s / step)
     iw = max(0, i0 - win) + int(np.argmax(prof[max(0, i0 - win) : i0 + win + 1]))
-    other: tuple[int, float, int] | None = None
+    peaks: list[tuple[float, int, int]] = []  # (strength, index, side) of each side's best
     for side in (1, -1):
         lo, hi = round((d_um - 9.0) / s / step), round((d_um + 1.0) / s / step)
         j = np.arange(iw + side * lo, iw + side * hi, side)
         j = j[(j >= 0) & (j < len(vs))]
         if j.size:
             k = int(j[np.argmax(prof[j])])
-            if other is None or prof[k] > other[1]:
-                other = (k, float(prof[k]), side)
-    if other is None or other[1] < 0.3 * float(prof[iw]):
+            peaks.append((float(prof[k]), k, side))
+    if not peaks:
         return tip
-    axis_v = 0.5 * (vs[iw] + vs[other[0]])
-    edge_v = float(axis_v - other[2] * 0.5 * d_um / s)
+    strength, k, side = max(peaks)
+    opposite = min(peaks)[0] if len(peaks) == 2 else 0.0
+    # the other wall: clear against the tip's wall, or faint (an illumination that shows one
+    # wall) but well above the profile's floor and alone on its side
+    clear = strength >= 0.3 * float(prof[iw])
+    faint = strength >= 3.0 * opposite and strength >= 4.0 * float(np.median(prof))
+    if not (clear or faint):
+        return tip
+    axis_v = 0.5 * (vs[iw] + vs[k])
+    edge_v = float(axis_v - side * 0.5 * d_um / s)
     return tip[0] + edge_v * nx, tip[1] + edge_v * ny
 
 
@@ -390,18 +409,14 @@ def _cross_profile(
 
 def _needle_band(
     g: NDArray[np.float32], s: float, near: Expected
-) -> tuple[NDArray[np.float32], int, int, float]:
+) -> tuple[NDArray[np.float32], int, int]:
     """The part of the image that a needle from the right border to ``near`` crosses.
 
-    Returns the crop, its offset (x, y) and the evidence a needle needs there [µm]. The crop
-    has the columns from just left of the disc to the right border and the rows that rays at up
-    to the steepest needle angle from there reach; the evidence is half the glass visible from
-    the expected tip to the border (at least :data:`_NEEDLE_MIN_NEAR_UM`, at most
-    :data:`_NEEDLE_MIN_LENGTH_UM`).
+    Returns the crop and its offset (x, y). The crop has the columns from just left of the disc
+    to the right border and the rows that rays at up to the steepest needle angle from there
+    reach.
     """
     h, w = g.shape
-    visible_um = (w - 1 - near.center_px[0]) * s
-    min_um = min(_NEEDLE_MIN_LENGTH_UM, max(0.5 * visible_um, _NEEDLE_MIN_NEAR_UM))
     x, y = near.center_px
     r = near.radius_um / s
     x0 = int(min(max(0.0, x - r - 2 * _NEEDLE_SIDE_UM / s), w - 16))
@@ -410,7 +425,7 @@ def _needle_band(
     y0, y1 = max(0, math.floor(y - dy)), min(h, math.ceil(y + dy) + 1)
     if y1 - y0 < 16:
         raise DetectionError("injection pipette not found: the expected tip is outside the image")
-    return g[y0:y1, x0:], x0, y0, min_um
+    return g[y0:y1, x0:], x0, y0
 
 
 def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
@@ -421,12 +436,15 @@ def _ridge(g: NDArray[np.float32], sigma_px: float) -> NDArray[np.float32]:
     return (r / mad).astype(np.float32)
 
 
-def _best_ray(ridges: list[NDArray[np.float32]], s: float) -> tuple[Any, ...]:
+def _best_ray(
+    ridges: list[NDArray[np.float32]], s: float, disc: tuple[float, float, float] | None = None
+) -> tuple[Any, ...]:
     """Best ray from the right border over the ridge maps of every filter scale.
 
     Returns (evidence [px], tip x, tip y [px], angle [deg], contrast): the contrast of the ray
     against its sides at every x of the image (for :func:`_tip_end`). Of equal evidence, the
-    first scale's and the first angle's ray is kept.
+    first scale's and the first angle's ray is kept. With ``disc`` (centre x, y and radius
+    [px]) only rays that end in it count: a longer line elsewhere does not hide the needle.
     """
     h, w = ridges[0].shape
     strip = math.ceil(_FRAME_UM / s) + 1
@@ -446,10 +464,13 @@ def _best_ray(ridges: list[NDArray[np.float32]], s: float) -> tuple[Any, ...]:
         map_y = np.arange(h, dtype=np.float32)[:, None] + (xa - xs)[None, :] * np.float32(
             math.tan(math.radians(ang))
         )
+        ends = None
+        if disc is not None:
+            ends = (xs[None, :] - disc[0]) ** 2 + (map_y - disc[1]) ** 2 <= disc[2] ** 2
         for i, ridge in enumerate(ridges):
             sh = cv2.remap(ridge, map_x, map_y, cv2.INTER_LINEAR,
                            borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))  # fmt: skip
-            ray = _ray_evidence(sh, off, strip, s)
+            ray = _ray_evidence(sh, off, strip, s, ends)
             if ray is not None and ray[0] > best[i][0]:
                 evidence, r, j, contrast = ray
                 best[i] = (evidence, float(xa - j), float(map_y[r, j]), float(ang), contrast)
@@ -457,18 +478,26 @@ def _best_ray(ridges: list[NDArray[np.float32]], s: float) -> tuple[Any, ...]:
 
 
 def _ray_evidence(
-    sh: NDArray[np.float32], off: int, strip: int, s: float
+    sh: NDArray[np.float32],
+    off: int,
+    strip: int,
+    s: float,
+    ends: NDArray[np.bool_] | None = None,
 ) -> tuple[float, int, int, NDArray[np.float32]] | None:
     """The best ray of one sheared ridge map (columns from the right border leftward).
 
     Returns (evidence [px] of the best row, the row of the wall that ends at the tip
     (:func:`_leftmost_wall`), the column of its end, its contrast in the image's x order), or
-    None when no row can carry a needle.
+    None when no row can carry a needle. A line that runs out of the map's left side is not a
+    needle, which ends at its tip: a scratch, a frame, or the edge of a row of a JPEG's 8 x 8
+    blocks where the illumination's gradient steps from one block to the next. With ``ends``
+    (the map's points where a tip may lie) a row counts only if its ray ends there.
     """
     h = sh.shape[0]
     if h <= 2 * (off + strip):
         return None
     mid, up, down = sh[off : h - off], sh[: h - 2 * off], sh[2 * off :]
+    through = sh.shape[1] - 1 - round(_FRAME_UM / s)  # a ray ending beyond runs out of the left
     best: tuple[float, int, int, NDArray[np.float32]] | None = None
     # a bright needle stands above both sides, a dark one below both
     for contrast in (mid - np.fmax(up, down), np.fmin(up, down) - mid):
@@ -477,7 +506,10 @@ def _ray_evidence(
         run = np.cumsum(gain, axis=1)
         j = np.argmax(run, axis=1)
         v = np.full(h, -np.inf)
-        v[off : h - off] = run[np.arange(h - 2 * off), j]
+        ok = j < through
+        if ends is not None:
+            ok &= ends[off : h - off][np.arange(h - 2 * off), j]
+        v[off : h - off] = np.where(ok, run[np.arange(h - 2 * off), j], -np.inf)
         v[: off + strip] = v[h - off - strip :] = -np.inf
         r = int(np.argmax(v))
         if best is None or v[r] > best[0]:
@@ -511,21 +543,29 @@ def _tip_end(contrast: NDArray[np.float32], tip_x: float, s: float) -> float:
     """Where the needle's contrast along its ray falls to half the shank's [px, sub-pixel].
 
     The running sum of :func:`_best_ray` peaks where the contrast falls below its level, which
-    the ridge filter's blur puts a few micrometres beyond the glass; the half-maximum of the
-    contrast along the ray, against its median over 15 µm of shank starting
-    ``_SHANK_FROM_UM`` behind the coarse end, is the glass's end.
+    the ridge filter's blur puts a few micrometres beyond the glass, farther where a dust
+    particle or a structure lies on the ray beyond the tip. The shank's contrast is the median
+    along the ray from ``_SHANK_FROM_UM`` to ``_SHANK_TO_UM`` behind the coarse end; walking
+    from there towards the tip, the glass ends where the contrast stays below half of it for
+    :data:`_TIP_GAP_UM` (a bevel's point can show as a separate spot, a few micrometres from
+    the shank).
     """
-    i0 = int(tip_x)
-    shank = contrast[i0 + round(_SHANK_FROM_UM / s) : i0 + round((_SHANK_FROM_UM + 15.0) / s)]
+    i0, n = int(tip_x), len(contrast)
+    start, stop = i0 + round(_SHANK_FROM_UM / s), min(n, i0 + round(_SHANK_TO_UM / s))
+    shank = contrast[start:stop]
     level = float(np.median(shank)) if shank.size else 0.0
     if not level > _NEEDLE_LEVEL:
         return tip_x
-    i = i0 + round(5.0 / s)
+    half = 0.5 * level
+    gap = max(1, round(_TIP_GAP_UM / s))
     lo = max(0, i0 - round(10.0 / s))
-    while i > lo and contrast[i - 1] >= 0.5 * level:
-        i -= 1
-    if i == lo or i >= len(contrast):
+    below = (contrast[lo:stop] < half).astype(np.int32)
+    runs = np.nonzero(np.convolve(below, np.ones(gap, dtype=np.int32), "valid") == gap)[0]
+    if runs.size == 0:
+        return tip_x
+    i = lo + int(runs[-1]) + gap  # the first pixel after the last gap: above half
+    if i >= stop or contrast[i] < half:
         return tip_x
     # linear interpolation between the last pixel above half the level and the one before it
     a, b = float(contrast[i - 1]), float(contrast[i])
-    return (i - 1) + (0.5 * level - a) / (b - a) if b != a else float(i)
+    return (i - 1) + (half - a) / (b - a)

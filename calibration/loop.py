@@ -22,7 +22,10 @@ Tracking
 The micrographs of an episode are read by one :class:`calibration.track.Tracker`
 (:data:`LOOP_TRACKING`), as a rig would read its camera: the first frame's cytoplasm is searched
 within :data:`SETUP_CELL_GATE_UM` of where the set-up holds the cell (so a neighbouring oocyte
-is never taken for it), later ones near the track; the injection pipette is dead-reckoned from
+is never taken for it), later ones near the track; the injection pipette's tip, until it is
+first found, in the region where the set-up starts it (:data:`SETUP_TIP_UM`,
+:data:`SETUP_TIP_GATE_UM`: a long straight line elsewhere, such as a row of JPEG block edges,
+is not taken for it), and then it is dead-reckoned from
 the commanded actions (:data:`cellsim.task.ACTION_DELTAS_UM`) and corrected by the running
 average of its detections (:meth:`calibration.track.Tracker.update`).
 The needle's width is not measured: the set-up's is known, and the detected tip is placed on its
@@ -70,12 +73,14 @@ from calibration.track import TrackConfig, Tracker
 from cellsim.env import state_fields
 from cellsim.params import SimParams, load_preset
 from cellsim.render import FRAME_SIZE_PX, FrameRenderer
-from cellsim.task import ACTION_DELTAS_UM, FIELD_OF_VIEW_UM
+from cellsim.task import ACTION_DELTAS_UM, FIELD_OF_VIEW_UM, TIP_START_X_UM, TIP_START_Y_UM
 from cellsim.world import MoveResult, World, WorldState
 
 __all__ = [
     "MICROGRAPH_STREAM",
     "SETUP_CELL_GATE_UM",
+    "SETUP_TIP_GATE_UM",
+    "SETUP_TIP_UM",
     "TRACKED",
     "CellProportions",
     "MicrographObservation",
@@ -99,6 +104,13 @@ MIN_IMAGE_SIDE_PX = 300
 SETUP_CELL_GATE_UM = 40.0
 """How far from where the set-up holds it the cell's cytoplasm is searched on an episode's first
 frame [µm]: the held cell, not a neighbour."""
+
+SETUP_TIP_UM = (0.5 * sum(TIP_START_X_UM), 0.5 * sum(TIP_START_Y_UM))
+"""Centre of the region where the set-up starts the needle (world frame) [µm]."""
+
+SETUP_TIP_GATE_UM = 0.5 * math.hypot(np.ptp(TIP_START_X_UM), np.ptp(TIP_START_Y_UM)) + 5.0
+"""How far from :data:`SETUP_TIP_UM` the needle's tip is searched until it is first found [µm]:
+the region :data:`cellsim.task.TIP_START_X_UM` x :data:`cellsim.task.TIP_START_Y_UM`, and 5 µm."""
 
 LOOP_TRACKING = TrackConfig(smoothing=0.2, held_cell=True)
 """The loop's tracking: a held cell keeps its size and place, so its fits are averaged over more
@@ -264,6 +276,11 @@ class MicrographRenderer:
             species=self.species,
             center_px=self.center_px,
         )
+
+    def to_px(self, xy_um: tuple[float, float]) -> tuple[float, float]:
+        """World frame [µm] -> image pixel of this renderer's placement of the cell."""
+        s = self.um_per_px
+        return (self.center_px[0] + xy_um[0] / s, self.center_px[1] - xy_um[1] / s)
 
     def to_world_um(self, xy_px: tuple[float, float]) -> tuple[float, float]:
         """Image pixel -> world frame [µm] of this renderer's placement of the cell."""
@@ -515,8 +532,9 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``detector(image, um_per_px) -> Detection``, called on every frame. By default each
         episode has its own :class:`calibration.track.Tracker`: the first frame's cytoplasm is
         searched within :data:`SETUP_CELL_GATE_UM` of where the set-up holds the cell, later
-        frames near the track, and the injection pipette's tip near the previous one moved by
-        the commanded action (a rig's manipulator knows its moves).
+        frames near the track, and the injection pipette's tip in the set-up's start region
+        until it is found, then near the previous one moved by the commanded action (a rig's
+        manipulator knows its moves).
     """
 
     def __init__(
@@ -571,10 +589,12 @@ class MicrographObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
             rng = np.random.default_rng(self._unseeded.integers(2**63))
         self.renderer = MicrographRenderer(rng, self.species, margin_um=self.margin_um)
         if self.detector is None:
-            expect = Expected(self.renderer.center_px, SETUP_CELL_GATE_UM)
+            r = self.renderer
+            cell = Expected(r.center_px, SETUP_CELL_GATE_UM)
+            tip = Expected(r.to_px(SETUP_TIP_UM), SETUP_TIP_GATE_UM)
             needle_um = self.env.unwrapped.world.params.pipettes.injection_outer_diameter_um
-            self._tracker = Tracker(self.renderer.um_per_px, species=self.species,
-                                    config=LOOP_TRACKING, expect_cell=expect,
+            self._tracker = Tracker(r.um_per_px, species=self.species, config=LOOP_TRACKING,
+                                    expect_cell=cell, expect_tip=tip,
                                     needle_diameter_um=needle_um)  # fmt: skip
         nominal = self.env.unwrapped.task.ranges.nominal()
         self._perception = Perception.default(nominal, self.renderer.center_px)

@@ -30,7 +30,7 @@ import dataclasses
 import io
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -145,6 +145,9 @@ class Tracker:
     expect_cell : Expected, optional
         Where the cytoplasm's centre is searched while the track has none (the first frame, or
         after the cell was lost): where a set-up holds the cell. The whole image when None.
+    expect_tip : Expected, optional
+        Where the injection pipette's tip is searched before the track has found it: where a
+        set-up starts its needle. The whole image when None.
     needle_diameter_um : float, optional
         The injection needle's outer diameter where the set-up knows it [µm]: the tracked tip
         is then placed from the needle's axis (:class:`calibration.detect.Expected`).
@@ -158,6 +161,7 @@ class Tracker:
         species: str = "porcine",
         config: TrackConfig | None = None,
         expect_cell: Expected | None = None,
+        expect_tip: Expected | None = None,
         needle_diameter_um: float | None = None,
     ) -> None:
         self.um_per_px = um_per_px
@@ -165,12 +169,14 @@ class Tracker:
         self.species = species
         self.config = config or TrackConfig()
         self.expect_cell = expect_cell
+        self.expect_tip = expect_tip
         self.needle_diameter_um = needle_diameter_um
         self._last: dict[str, Any] = dict.fromkeys(STEPS)
         self._lost = dict.fromkeys(STEPS, 0)
         self._omega_deg = 0.0
         self._needle_shift_px = (0.0, 0.0)
         self._needle_seen = 0  # detections averaged into the dead-reckoned tip
+        self._tip_found = False  # whether the track has had a needle
         self._zona_seen = 0  # detections averaged into a held cell's zona
 
     def update(
@@ -214,6 +220,7 @@ class Tracker:
         status: dict[str, str] = {}
         for k in STEPS:
             fused[k], status[k] = self._fuse(k, getattr(det, k), det.status.get(k, "ok"))
+        self._tip_found = self._tip_found or fused["injection_pipette"] is not None
         return dataclasses.replace(det, status=status, **fused)
 
     def _expected_cell(self) -> Expected | None:
@@ -226,6 +233,8 @@ class Tracker:
     def _expected_tip(self) -> Expected | None:
         """The disc the injection pipette's tip is searched in (None: the whole image)."""
         p = self._last["injection_pipette"]
+        if p is None and not self._tip_found and self.expect_tip is not None:
+            return replace(self.expect_tip, diameter_um=self.needle_diameter_um)
         lost = self._lost["injection_pipette"] > self.config.max_lost_frames
         lost = lost and not (self._dead_reckoning and self._needle_seen >= NEEDLE_LOCK)
         if p is None or self.um_per_px is None or lost:

@@ -79,6 +79,24 @@ def test_a_needle_of_known_width_is_placed_on_its_walls_outer_edge():
     assert np.percentile(errors, 90) <= 2.6
 
 
+def test_a_tracked_needle_is_found_at_its_tip_on_almost_every_scene():
+    # 40 loop scenes, the tip expected where it is: the ray's running sum can end well past the
+    # glass (the ridge filter's blur, a dust particle or a faint line on the ray), and a longer
+    # line elsewhere in the band used to hide the needle; the tip is where the contrast along
+    # the ray, walked from the shank, stays below half of the shank's
+    errors = []
+    for k in range(1000, 1040):
+        image, s, center, tip = _scene(k, k)
+        det = detect(image, s, cytoplasm_near=Expected(center, 40.0),
+                     tip_near=Expected(tip, 15.0, diameter_um=20.0))  # fmt: skip
+        if det.injection_pipette is not None:
+            errors.append(math.dist(det.injection_pipette.tip_px, tip) * s)
+    assert len(errors) >= 37  # measured: 38 of 40 (one without a cytoplasm); before: 34
+    # measured: median 2.4 µm, p90 6.4 µm
+    assert np.median(errors) <= 3.5
+    assert np.percentile(errors, 90) <= 9.0
+
+
 @pytest.mark.parametrize(
     ("center", "radius", "message"),
     [((float("nan"), 1.0), 5.0, "finite"), ((1.0, 1.0), 0.0, "positive")],

@@ -15,7 +15,10 @@ import calibration.loop as loop
 import cellsim
 from agents.evaluate import run_episode
 from agents.expert import ExpertPolicy
+from calibration.detect import Expected
 from calibration.loop import (
+    SETUP_TIP_GATE_UM,
+    SETUP_TIP_UM,
     MicrographObservation,
     MicrographRenderer,
     MicrographWrapper,
@@ -239,3 +242,13 @@ def test_the_loop_reads_the_held_cell_not_a_neighbour():
         errors.append(info["vision_tip_error_um"])
     assert max(errors) <= 9.0, errors  # measured: 4.5-5.6 µm (origin 5.3 µm off)
     assert "injection_pipette" not in info["vision_lost_structures"]
+
+
+def test_the_needle_is_first_searched_where_the_set_up_starts_it():
+    # this scene's JPEG blocks step along a whole row near the bottom border, a longer straight
+    # line than the needle: the whole image's search took it (the tip 273 µm off)
+    env = MicrographObservation(cellsim.make_env(stack=1, obs_mode="state"))
+    _, info = env.reset(seed=1117353933592787484)
+    assert info["vision_tip_error_um"] <= 4.0  # measured: 1.8 µm
+    tip = Expected(env.renderer.to_px(SETUP_TIP_UM), SETUP_TIP_GATE_UM)
+    assert env._tracker.expect_tip == tip
