@@ -3,6 +3,7 @@
 Run::
 
     python benchmarks/vision_in_loop.py [--policy expert] [--episodes 50] [--seed 0] [--workers 2]
+        [--field-guard observed --guard-margin-um 2]
 
 Evaluates the policy (any ``--policy`` of ``cellsim evaluate``: ``expert``, ``probing-expert``,
 ..., or a DQN checkpoint ``PATH.pt``) on the same seeded episodes twice, with ``--observe sim``
@@ -10,7 +11,10 @@ Evaluates the policy (any ``--policy`` of ``cellsim evaluate``: ``expert``, ``pr
 rendered to a synthetic micrograph, read by the detector; :mod:`calibration.loop`), and prints
 both success and out-of-sight rates, their ratio (micrograph / sim), the vision's failure rate
 and errors, and the steps/s of both against CartPole-v1's (measured as in
-``benchmarks/env_throughput.py``, the machine's speed anchor).
+``benchmarks/env_throughput.py``, the machine's speed anchor). ``--field-guard observed`` (a DQN
+checkpoint's option, as in ``cellsim evaluate``) masks the moves that would bring the tip, where
+the policy observes it, within ``--guard-margin-um`` of the field's edge: a rig's travel limits,
+on both observations alike.
 """
 
 from __future__ import annotations
@@ -39,10 +43,18 @@ def run(args: argparse.Namespace, observe: str) -> tuple[EvalReport, float]:
         workers=args.workers,
         env_kwargs={"max_episode_steps": args.max_steps},
         env_wrapper=MicrographWrapper() if observe == "micrograph" else None,
+        policy_options=_guard(args),
         progress=sys.stderr.isatty(),
     )
     steps = sum(e.steps for e in report.episodes)
     return report, steps / (time.perf_counter() - t)
+
+
+def _guard(args: argparse.Namespace) -> dict[str, object] | None:
+    """The DQN policy's field-guard options, if asked for."""
+    if args.field_guard is None:
+        return None
+    return {"field_guard": args.field_guard, "guard_margin_um": args.guard_margin_um}
 
 
 def _ratio(a: float, b: float) -> str:
@@ -57,13 +69,18 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--max-steps", type=int, default=500)
     parser.add_argument("--anchor-steps", type=int, default=20000)
+    parser.add_argument("--field-guard", choices=("env", "observed"), default=None)
+    parser.add_argument("--guard-margin-um", type=float, default=0.0)
     args = parser.parse_args()
     anchor = rate(gym.make("CartPole-v1"), args.anchor_steps, seed=0)
     out = {obs: run(args, obs) for obs in ("sim", "micrograph")}
     (sim, sim_rate), (mic, mic_rate) = out["sim"], out["micrograph"]
     s, m = sim.summary(), mic.summary()
+    guard = ""
+    if args.field_guard:
+        guard = f", field guard {args.field_guard} at {args.guard_margin_um:g} µm"
     print(f"policy {sim.policy}, {args.episodes} episodes, seed {args.seed},"
-          f" {args.workers} worker(s)")  # fmt: skip
+          f" {args.workers} worker(s){guard}")  # fmt: skip
     print()
     print("| observe | success | out of sight | mean steps | steps/s | × CartPole-v1 |")
     print("|---|---:|---:|---:|---:|---:|")

@@ -239,6 +239,9 @@ ridge filter's blur of the taper lowers it, and the half level is reached only p
 glass's end (a bias towards −x)."""
 _SHANK_TO_UM = 40.0
 """... and up to this far [µm]: past how far beyond the glass a coarse end can lie."""
+_POINT_AHEAD_PER_D = (0.3, 0.85)
+"""How far ahead of its heel a bevel's point lies, per outer diameter: half-apex angles of
+25-37° (the paper's set-up: 30°, 0.58)."""
 _TIP_GAP_UM = 3.0
 """The glass ends where its contrast stays below half the shank's for this long [µm]."""
 
@@ -305,6 +308,7 @@ def find_injection_pipette(
         tip_x = end_x
     if near is not None and near.diameter_um is not None:  # a set-up's needle of known width
         tip_x, tip_y = _tip_on_outer_edge(ridges[0], s, (tip_x, tip_y), ang, near.diameter_um)
+        tip_x, tip_y = _outline_point(g, s, (tip_x, tip_y), near.diameter_um)
     evidence_um, tip_x, tip_y = evidence_um * s, tip_x + x0, tip_y + y0
     min_um = _NEEDLE_MIN_LENGTH_UM
     if near is not None:  # half the glass visible from the tip to the border
@@ -377,6 +381,42 @@ def _tip_on_outer_edge(
     axis_v = 0.5 * (vs[iw] + vs[k])
     edge_v = float(axis_v - side * 0.5 * d_um / s)
     return tip[0] + edge_v * nx, tip[1] + edge_v * ny
+
+
+def _outline_point(
+    g: NDArray[np.float32], s: float, tip: tuple[float, float], d_um: float
+) -> tuple[float, float]:
+    """The bevel's point, where the rays followed the upper wall to the heel.
+
+    Some illuminations (DIC's shear along the needle) hide the lower wall; the bevel's face, at
+    an angle to the walls, still shows. The outline is the edges (gradient magnitude above a
+    third of the strongest near the tip) connected to the tip; when its leftmost point lies
+    where a bevel puts the point from its heel (0.6-1.2 diameters below it and
+    :data:`_POINT_AHEAD_PER_D` ahead), the glass ends there.
+    """
+    h, w = g.shape
+    x, y = tip
+    x0, x1 = max(0, round(x - 1.2 * d_um / s)), min(w, round(x + 4.0 / s) + 1)
+    y0, y1 = max(0, round(y - (d_um + 4.0) / s)), min(h, round(y + (d_um + 4.0) / s) + 1)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return tip
+    b = cv2.GaussianBlur(g[y0:y1, x0:x1], (0, 0), max(0.7, 1.0 / s))
+    mag = cv2.magnitude(cv2.Sobel(b, cv2.CV_32F, 1, 0), cv2.Sobel(b, cv2.CV_32F, 0, 1))
+    edges = (mag > 0.33 * float(np.percentile(mag, 99))).astype(np.uint8)
+    _, labels = cv2.connectedComponents(edges, connectivity=8)
+    r = max(1, round(2.0 / s))
+    tx, ty = round(x) - x0, round(y) - y0
+    near = labels[max(0, ty - r) : ty + r + 1, max(0, tx - r) : tx + r + 1]
+    ids = near[near > 0]
+    if ids.size == 0:
+        return tip
+    ys, xs = np.nonzero(labels == np.bincount(ids).argmax())
+    i = int(np.argmin(xs))
+    px, py = float(xs[i] + x0), float(ys[i] + y0)
+    ahead, below = (x - px) * s / d_um, (py - y) * s / d_um  # in diameters
+    if not (_POINT_AHEAD_PER_D[0] <= ahead <= _POINT_AHEAD_PER_D[1] and 0.6 <= below <= 1.2):
+        return tip
+    return px, py
 
 
 def _cross_profile(

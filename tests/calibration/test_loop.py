@@ -252,3 +252,14 @@ def test_the_needle_is_first_searched_where_the_set_up_starts_it():
     assert info["vision_tip_error_um"] <= 4.0  # measured: 1.8 µm
     tip = Expected(env.renderer.to_px(SETUP_TIP_UM), SETUP_TIP_GATE_UM)
     assert env._tracker.expect_tip == tip
+
+
+@pytest.mark.parametrize("seed", [2828272309339296825, 4213143709258834931])
+def test_a_needle_whose_lower_wall_does_not_show_is_found_at_its_point(seed):
+    # DIC with its shear along the needle hides the bevelled needle's lower wall: the rays
+    # follow the upper wall to the heel, a diameter above the point (21 and 23 µm off before);
+    # the bevel's face still shows, and the outline leads to the point
+    env = MicrographObservation(cellsim.make_env(stack=1, obs_mode="state"))
+    _, info = env.reset(seed=seed)
+    assert env.renderer.style.modality == "dic"
+    assert info["vision_tip_error_um"] <= 7.0  # measured: 3.1 and 4.6 µm
