@@ -20,7 +20,11 @@ direction. :func:`find_polar_body`
    (``ρ ∈ [0.55 R, R + 0.7 (zona - R)]``) and is compact along the radius (a needle or a
    pipette edge crosses the whole annulus);
 5. scores the best direction against the robust spread of that profile over all angles: the
-   polar body is reported only when it stands out (:data:`Z_MIN` robust standard deviations).
+   polar body is reported only when it stands out (:data:`Z_MIN` robust standard deviations);
+6. measures its distance from the centre on the anomaly's peak region and its direction on the
+   residual's local magnitude there (:func:`_energy`): relief contrast draws a polar body as a
+   bright half and a dark half along the shear, and the strongest lobe of the blob filter is
+   one of them.
 
 Angles are in the world convention (degrees, counter-clockwise from three o'clock, y up) and
 about the *cytoplasm* centre.
@@ -348,7 +352,8 @@ def find_polar_body(
     polar, rho = _unwrap(g, s, cyto, float(zr.max()) + 6.0 / s, exclude)
     if np.isnan(polar).mean() > 0.7:
         raise DetectionError("polar body not found: the annulus is mostly outside the image")
-    a = _anomaly_map(_ring_residual(polar), s, rc)
+    z = _ring_residual(polar)
+    a = _anomaly_map(z, s, rc)
     band = (rho[None, :] >= 0.55 * rc) & (rho[None, :] <= (rc + 0.7 * (zr - rc))[:, None])
     a = np.where(band & np.isfinite(polar), a, -np.inf)
     prof = a.max(axis=1)
@@ -364,11 +369,29 @@ def find_polar_body(
             f"polar body not found: no compact anomaly in the perivitelline space"
             f" ({zpk:.1f} < {Z_MIN:.0f} robust sd)"
         )
-    return _refine(a, i, int(np.argmax(a[i])), rho, s, cyto, zpk)
+    j = int(np.argmax(a[i]))
+    return _refine(a, _energy(z, s, rc), i, j, rho, s, cyto, zpk)
+
+
+def _energy(z: NDArray[np.float32], s: float, rc_px: float) -> NDArray[np.float32]:
+    """Local energy of the ring residual: its smoothed magnitude, in robust units per radius.
+
+    Relief contrast (Hoffman, DIC) draws a polar body as a bright half and a dark half along the
+    shear; the blob filter's strongest lobe is one half, its magnitude covers both.
+    """
+    arc_um = rc_px * s * 2.0 * math.pi / N_THETA
+    sg = SIGMA_UM[1]
+    w = np.isfinite(z).astype(np.float32)
+    m = np.where(w > 0, np.abs(np.clip(z, -CLIP, CLIP)), 0.0).astype(np.float32)
+    ws = _smooth(w, sg / arc_um, sg / DR_UM)
+    e = _robust_z(_smooth(m * w, sg / arc_um, sg / DR_UM) / np.maximum(ws, 1e-3))
+    e[ws < 0.5] = 0.0
+    return e
 
 
 def _refine(
     a: NDArray[np.float32],
+    e: NDArray[np.float32],
     i: int,
     j: int,
     rho: NDArray[np.float64],
@@ -381,7 +404,9 @@ def _refine(
     Parameters
     ----------
     a : ndarray of float32, shape (N_THETA, n_rho)
-        Anomaly map (``-inf`` outside the search band).
+        Anomaly map (``-inf`` outside the search band): the radius.
+    e : ndarray of float32, shape (N_THETA, n_rho)
+        Local energy (:func:`_energy`): the centre.
     i, j : int
         Peak (angle row, radius column).
     rho : ndarray
@@ -406,8 +431,15 @@ def _refine(
     w = np.maximum(np.nan_to_num(win - 0.5 * peak, neginf=0.0), 0.0)
     tt = np.deg2rad(rows * (360.0 / N_THETA))[:, None]
     rr = rho[cols][None, :]
-    x = float((w * rr * np.cos(tt)).sum() / w.sum())
-    y = float((w * rr * np.sin(tt)).sum() / w.sum())
+    # the distance from the centre from the blob filter's peak region, the direction from the
+    # energy's (a relief's bright and dark halves alike)
+    ew = e[rows[:, None] % N_THETA, cols[None, :]]
+    ew = np.maximum(ew - 0.5 * float(ew.max()), 0.0)
+    if not ew.sum() > 0:
+        ew = w
+    dist = math.hypot((w * rr * np.cos(tt)).sum() / w.sum(), (w * rr * np.sin(tt)).sum() / w.sum())
+    direction = math.atan2((ew * np.sin(tt)).sum(), (ew * np.cos(tt)).sum())
+    x, y = dist * math.cos(direction), dist * math.sin(direction)
     # area of the half-peak region [µm²], minus the smoothing's blur
     area = float((w > 0).sum()) * DR_UM * (s * rho[j] * math.pi / 180.0)
     r_um = math.sqrt(max(area / math.pi - SIGMA_UM[0] ** 2, 0.0))

@@ -51,8 +51,10 @@ def test_generated_found_rate_and_angle(synth_results):
     found = [(a, pb) for a, pb in hits if pb is not None]
     assert len(found) >= 0.55 * len(hits)  # measured: 39 of 52 (0.75)
     err = np.array([_angle_error(pb.angle_deg, a) for a, pb in found])
-    assert np.median(err) <= 3.0  # measured: 1.3°
-    assert np.percentile(err, 90) <= 20.0  # measured: 10.4°
+    # measured: 0.97° and 6.9° (1.3° and 10.4° with the centre from the blob filter's strongest
+    # lobe, one half of a relief-contrast body)
+    assert np.median(err) <= 2.0
+    assert np.percentile(err, 90) <= 14.0
     for _, pb in found:
         assert isinstance(pb, PolarBody) and pb.method == "annulus"
         assert 0.5 <= pb.score <= 1.0
@@ -171,6 +173,7 @@ def test_real_dev_images():
                 pb.center_px[0] - lab["center_px"][0], pb.center_px[1] - lab["center_px"][1]
             )
             passed += err <= 2 * lab["unc_px"] + 0.1 * cyto.radius_px
+            # measured: 7.3°, 3.6°, 15.5° (r03, s_fss_o2, s_fss_p2)
             assert _angle_error(pb.angle_deg, lab["angle_deg"]) <= 20.0, e["local_name"]
     assert fp == 0  # r_dz2, r_dz3, s_sergi_f0, s_oocytor_262: no polar body
     assert found >= 3 and passed >= 3  # measured: 3 of 5 (r03, s_fss_o2, s_fss_p2)
