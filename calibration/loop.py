@@ -31,9 +31,8 @@ average of its detections (:meth:`calibration.track.Tracker.update`).
 The needle's width is not measured: the set-up's is known, and the detected tip is placed on its
 wall's outer edge from the needle's axis (the midpoint of its two walls), so that how the walls
 look under the episode's illumination does not shift it across the shank. The cell is held in
-place, so its zona is the average of its detections, none read while the needle is at it, and
-its polar body, which turns only while the needle is at the cell, the average of its detections
-while the needle is away (``TrackConfig.held_cell``).
+place, so its zona is the average of its detections, none read while the needle is at it
+(``TrackConfig.held_cell``).
 
 Fallback when a structure is not found
 --------------------------------------

@@ -77,11 +77,7 @@ class TrackConfig:
         The cell is held in place (a rig's holding pipette): the zona's centre and semi-axes are
         the average of its detections (the k-th weighs 1/k), and a detection while the needle's
         tip is within :data:`HELD_CLEAR_UM` of the zona, where the glass hides and dents its
-        outline, is not used. The cell turns only while the needle is at it: otherwise the polar
-        body's centre and angle are the average of its detections since the needle left (the
-        k-th weighs 1/k, none more than ``gate_angle_deg`` from the average, unless more than
-        ``max_lost_frames`` in a row are: then the average restarts from them), and it is kept,
-        not lost, while it is not found.
+        outline, is not used.
     """
 
     smoothing: float = 0.6
@@ -182,7 +178,6 @@ class Tracker:
         self._needle_seen = 0  # detections averaged into the dead-reckoned tip
         self._tip_found = False  # whether the track has had a needle
         self._zona_seen = 0  # detections averaged into a held cell's zona
-        self._angle_seen = 0  # detections averaged into a still held cell's polar angle
 
     def update(
         self, frame: NDArray[Any], needle_shift_px: tuple[float, float] | None = None
@@ -263,10 +258,6 @@ class Tracker:
             return self._dead_reckon_needle(new, prev, reason)
         if key == "zona" and self.config.held_cell and prev is not None:
             return self._hold_zona(new, prev, reason)
-        if key == "polar_body" and self.config.held_cell and prev is not None:
-            if not self._needle_at_zona():
-                return self._still_polar_body(new, prev, reason)
-            self._angle_seen = 0
         if new is not None and prev is not None and not self._plausible(key, new, prev):
             reason = f"{key.replace('_', ' ')} jumped away from its track"
             new = None
@@ -315,37 +306,11 @@ class Tracker:
         self._last[key], self._lost[key] = dataclasses.replace(pred, **blend), 0
         return self._last[key], "ok"
 
-    def _needle_at_zona(self) -> bool:
-        """Whether the track's needle tip is within :data:`HELD_CLEAR_UM` of the zona."""
-        tip = self._last["injection_pipette"]
-        s = self.um_per_px or 1.0
-        return tip is not None and self._near_zona(tip.tip_px, HELD_CLEAR_UM / s)
-
-    def _still_polar_body(self, new: Any, prev: Any, reason: str) -> tuple[Any, str]:
-        """A held cell the needle is not at does not turn: its polar body's angle is averaged."""
-        self._omega_deg = 0.0
-        if new is None:
-            return prev, f"kept: {reason}"
-        err = _wrap_deg(new.angle_deg - prev.angle_deg)
-        if abs(err) > self.config.gate_angle_deg:
-            self._lost["polar_body"] += 1
-            if self._lost["polar_body"] <= self.config.max_lost_frames:
-                return prev, "kept: polar body jumped away from its track"
-            # the detections agree elsewhere for longer: the track's first one was wrong
-            self._last["polar_body"], self._lost["polar_body"], self._angle_seen = new, 0, 1
-            return new, "ok"
-        self._angle_seen = max(self._angle_seen, 1) + 1  # the track's angle counts once
-        a = 1.0 / self._angle_seen
-        mean = _mix(a, new, prev, ("center_px",))
-        self._lost["polar_body"] = 0
-        self._last["polar_body"] = dataclasses.replace(
-            new, angle_deg=_wrap_deg(prev.angle_deg + a * err), **mean
-        )
-        return self._last["polar_body"], "ok"
-
     def _hold_zona(self, new: Any, prev: Any, reason: str) -> tuple[Any, str]:
         """A held cell's zona: the average of its detections, none while the needle is at it."""
-        if self._needle_at_zona():
+        tip = self._last["injection_pipette"]
+        s = self.um_per_px or 1.0
+        if tip is not None and self._near_zona(tip.tip_px, HELD_CLEAR_UM / s):
             return prev, "kept: the needle is at the zona"
         if new is None:
             return prev, f"kept: {reason}"

@@ -16,7 +16,6 @@ import cellsim
 from calibration.detect import Cytoplasm, Expected, InjectionPipette, Zona
 from calibration.loop import MICROGRAPH_STREAM, MicrographRenderer
 from calibration.pipeline import STEPS, Detection, detect
-from calibration.polar_body import PolarBody
 from calibration.track import TrackConfig, Tracker
 
 
@@ -240,47 +239,3 @@ def test_a_held_cells_zona_is_averaged_and_not_read_under_the_needle(monkeypatch
     assert out[-1].status["zona"] == "kept: the needle is at the zona"
     plain = TrackConfig()
     assert not plain.held_cell
-
-
-def _polar(angle_deg: float) -> PolarBody:
-    a = math.radians(angle_deg)
-    return PolarBody((100.0 + 70.0 * math.cos(a), 100.0 - 70.0 * math.sin(a)), 6.0, angle_deg)
-
-
-def test_a_still_held_cells_polar_body_is_averaged_until_the_needle_reaches_it(monkeypatch):
-    # the polar body's detections scatter by ±4° about 30°; the cell does not turn while the
-    # needle is away, so the angle is their average; at the zona the filter follows a turn
-    rng = np.random.default_rng(2)
-    tips = [260.0 - 10.0 * i for i in range(10)] + [165.0] * 3
-    angles = [30.0 + rng.uniform(-4.0, 4.0) for _ in range(10)] + [40.0, 50.0, 60.0]
-    dets = [Detection(1.0, (300, 300), cytoplasm=Cytoplasm((100.0, 100.0), 45.0), zona=ZONA,
-                      polar_body=_polar(a), injection_pipette=_needle(x),
-                      status=dict.fromkeys(STEPS, "ok"))
-            for x, a in zip(tips, angles, strict=True)]  # fmt: skip
-    monkeypatch.setattr(track, "detect", lambda *a, **k: dets.pop(0))
-    tracker = Tracker(1.0, config=TrackConfig(held_cell=True))
-    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0))]
-    moves = [(x1 - x0, 0.0) for x0, x1 in itertools.pairwise(tips)]
-    out += [tracker.update(np.zeros((2, 2)), move) for move in moves]
-    seen = [d.polar_body.angle_deg for d in out]
-    assert abs(seen[9] - np.mean(angles[:10])) <= 1e-6  # the average of the ten
-    center = out[9].polar_body.center_px
-    assert math.degrees(math.atan2(100.0 - center[1], center[0] - 100.0)) == pytest.approx(
-        seen[9], abs=0.5
-    )  # the centre the loop measures its angle from, averaged alike
-    assert seen[-1] > 45.0  # the needle at the zona: the turn is followed
-    assert TrackConfig(held_cell=False).held_cell is False
-
-
-def test_a_wrong_first_polar_body_of_a_still_cell_does_not_hold_the_track(monkeypatch):
-    angles = [150.0] + [30.0] * 8  # a wrong first detection, then the true one
-    dets = [Detection(1.0, (300, 300), cytoplasm=Cytoplasm((100.0, 100.0), 45.0), zona=ZONA,
-                      polar_body=_polar(a), injection_pipette=_needle(260.0),
-                      status=dict.fromkeys(STEPS, "ok"))
-            for a in angles]  # fmt: skip
-    monkeypatch.setattr(track, "detect", lambda *a, **k: dets.pop(0))
-    tracker = Tracker(1.0, config=TrackConfig(held_cell=True, max_lost_frames=5))
-    out = [tracker.update(np.zeros((2, 2)), (0.0, 0.0)) for _ in angles]
-    assert [d.polar_body.angle_deg for d in out[:6]] == [150.0] * 6
-    assert out[6].polar_body.angle_deg == pytest.approx(30.0)  # the sixth disagreeing in a row
-    assert out[8].polar_body.angle_deg == pytest.approx(30.0)
