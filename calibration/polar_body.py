@@ -399,14 +399,15 @@ def _refine(
     cyto: Cytoplasm,
     zpk: float,
 ) -> PolarBody:
-    """Centre and radius from the anomaly's peak region; the confidence from its z-score.
+    """Centre, radius and confidence of the polar body whose anomaly peaks at (i, j).
 
     Parameters
     ----------
     a : ndarray of float32, shape (N_THETA, n_rho)
-        Anomaly map (``-inf`` outside the search band): the radius.
+        Anomaly map (``-inf`` outside the search band): the distance from the centre and the
+        radius.
     e : ndarray of float32, shape (N_THETA, n_rho)
-        Local energy (:func:`_energy`): the centre.
+        Local energy (:func:`_energy`): the direction from the centre.
     i, j : int
         Peak (angle row, radius column).
     rho : ndarray
