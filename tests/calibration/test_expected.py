@@ -61,18 +61,25 @@ def test_no_needle_is_reported_far_from_its_prediction(crowded):
     assert "injection pipette not found" in det.status["injection_pipette"]
 
 
+def _tracked_needles(seeds):
+    """(detected needle, scale, true tip) of each scene whose needle, expected at its true tip
+    with the loop's known 20 µm width, is found."""
+    for k in seeds:
+        image, s, center, tip = _scene(k, k)
+        det = detect(image, s, cytoplasm_near=Expected(center, 40.0),
+                     tip_near=Expected(tip, 15.0, diameter_um=20.0))  # fmt: skip
+        if det.injection_pipette is not None:
+            yield det.injection_pipette, s, tip
+
+
 def test_a_needle_of_known_width_is_placed_on_its_walls_outer_edge():
     # the loop's bevelled 20 µm needle on 16 scenes, each with its own imaging style: the ridge
     # the rays follow lies inside the glass by 1-4 µm depending on the style; from the axis
     # between the two walls the tip is on the glass's edge
     errors = []
-    for k in range(100, 116):
-        image, s, center, tip = _scene(k, k)
-        det = detect(image, s, cytoplasm_near=Expected(center, 40.0),
-                     tip_near=Expected(tip, 15.0, diameter_um=20.0))  # fmt: skip
-        if det.injection_pipette is not None:
-            errors.append(abs(det.injection_pipette.tip_px[1] - tip[1]) * s)
-            assert det.injection_pipette.outer_diameter_px * s == pytest.approx(20.0)
+    for pipette, s, tip in _tracked_needles(range(100, 116)):
+        errors.append(abs(pipette.tip_px[1] - tip[1]) * s)
+        assert pipette.outer_diameter_px * s == pytest.approx(20.0)
     assert len(errors) >= 14
     # measured: median 0.48 µm, p90 1.9 µm, max 2.3 (without the width: 1.1, 4.0, 5.2)
     assert np.median(errors) <= 0.9
@@ -84,13 +91,7 @@ def test_a_tracked_needle_is_found_at_its_tip_on_almost_every_scene():
     # glass (the ridge filter's blur, a dust particle or a faint line on the ray), and a longer
     # line elsewhere in the band used to hide the needle; the tip is where the contrast along
     # the ray, walked from the shank, stays below half of the shank's
-    errors = []
-    for k in range(1000, 1040):
-        image, s, center, tip = _scene(k, k)
-        det = detect(image, s, cytoplasm_near=Expected(center, 40.0),
-                     tip_near=Expected(tip, 15.0, diameter_um=20.0))  # fmt: skip
-        if det.injection_pipette is not None:
-            errors.append(math.dist(det.injection_pipette.tip_px, tip) * s)
+    errors = [math.dist(p.tip_px, tip) * s for p, s, tip in _tracked_needles(range(1000, 1040))]
     assert len(errors) >= 37  # measured: 38 of 40 (one without a cytoplasm); before: 34
     # measured: median 2.4 µm, p90 6.4 µm
     assert np.median(errors) <= 3.5
