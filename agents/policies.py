@@ -82,7 +82,7 @@ RUN_CHECKPOINT = "best.pt"
 means (the best evaluation so far)."""
 
 
-PRETRAINED: dict[str, str] = {"state": "state.pt"}
+PRETRAINED: dict[str, str] = {"state": "state.pt", "pixels": "pixels.pt"}
 """The agents shipped with the package (``pretrained:NAME``): name → file in
 ``agents/pretrained/``, whose ``README.md`` is their model card."""
 
@@ -98,7 +98,7 @@ def pretrained_path(name: str) -> Path:
     if name not in PRETRAINED:
         raise CellsimError(
             f"no pretrained agent {name!r}: this version ships {', '.join(PRETRAINED)}"
-            " (train a pixel agent with `cellsim train --recipe fast --obs pixels`)"
+            " (train another with `cellsim train`)"
         )
     path = Path(__file__).resolve().parent / "pretrained" / PRETRAINED[name]
     if not path.is_file():
@@ -147,9 +147,9 @@ def make_policy(spec: str, **options: Any) -> Policy:
     ----------
     spec : str
         ``"expert"``, ``"noisy-expert"``, ``"naive"``, ``"random"``, a shipped agent
-        ``"pretrained:state"``, the path of a trained DQN checkpoint ``*.pt`` (loaded by
-        ``agents.dqn.load_policy``) or a ``cellsim train`` run directory (its ``best.pt``,
-        :func:`resolve_policy_spec`).
+        ``"pretrained:state"`` or ``"pretrained:pixels"``, the path of a trained DQN checkpoint
+        ``*.pt`` (loaded by ``agents.dqn.load_policy``) or a ``cellsim train`` run directory (its
+        ``best.pt``, :func:`resolve_policy_spec`).
     **options
         Keyword arguments of the policy's class, e.g. ``action_noise=0.1`` for
         ``noisy-expert`` (:class:`agents.expert.NoisyExpertPolicy`).

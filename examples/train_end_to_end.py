@@ -11,7 +11,8 @@ The whole pipeline of the paper on this machine, with a GIF of the trained agent
    evaluation as ``best.pt``;
 3. evaluate that greedy agent on ``--episodes`` new episodes with randomised mechanics, alone
    and with the field-of-view guard (``cellsim evaluate --field-guard``), next to the two
-   experts and the random policy;
+   shipped agents (``pretrained:state``, ``pretrained:pixels``), the two experts and the
+   random policy (two worker processes);
 4. draw Fig. 5 and Fig. 6 (``cellsim plot``);
 5. record one episode of the agent as a GIF (``cellsim record``).
 
@@ -88,16 +89,18 @@ def main() -> int:
         model = run_dir / "model.pt"
 
     print(f"[3/5] evaluating on {args.episodes} new episodes (seed {EVAL_SEED})", flush=True)
-    rows = {}
-    shipped = "pretrained:state" if args.obs == "state" else None  # no pixel agent is shipped
-    for name in (str(model), shipped, "probing-expert", "expert", "random"):
-        if name is None:
-            continue
-        rows[name] = evaluate(name, episodes=args.episodes, seed=EVAL_SEED).summary()
-    guarded = evaluate(
-        str(model), episodes=args.episodes, seed=EVAL_SEED, policy_options={"field_guard": True}
-    )
-    rows = {str(model): rows[str(model)], "field-guard": guarded.summary(), **rows}
+    runs = {  # row -> (policy, its options); the shipped pixel agent acts with its guard
+        str(model): (str(model), {}),
+        "field-guard": (str(model), {"field_guard": True}),
+        "pretrained:state": ("pretrained:state", {}),
+        "pretrained:pixels": ("pretrained:pixels", {"field_guard": "observed"}),
+        **{name: (name, {}) for name in ("probing-expert", "expert", "random")},
+    }
+    rows = {
+        row: evaluate(name, episodes=args.episodes, seed=EVAL_SEED, workers=2,
+                      policy_options=options).summary()
+        for row, (name, options) in runs.items()
+    }  # fmt: skip
     report = out / "evaluation.json"
     report.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     print("| policy | success | out of sight | mean return | total force [µN] | "
@@ -107,6 +110,7 @@ def main() -> int:
             str(model): "trained DQN",
             "field-guard": "trained DQN + field guard",
             "pretrained:state": "pretrained:state (shipped, for comparison)",
+            "pretrained:pixels": "pretrained:pixels + observed field guard (shipped)",
         }.get(name, name)
         force = s["mean_total_force_n"]  # None without a successful episode
         force_un = "n/a" if force is None else f"{force * 1e6:.2f}"

@@ -12,7 +12,8 @@ POLICY_HELP = (
     "expert (scripted, reads the true state and mechanics), probing-expert (the expert "
     "without the mechanics: finds each cell's threshold by pressing deeper until it turns), "
     "noisy-expert (the probing expert with human-like imperfections), naive (push hard and slide), "
-    "random, pretrained:state (the state agent shipped with the package), a trained DQN"
+    "random, pretrained:state or pretrained:pixels (the agents shipped with the package; the"
+    " pixel agent with --field-guard observed where the command has it), a trained DQN"
     " checkpoint PATH.pt, or a `cellsim train` run directory RUN_DIR (its RUN_DIR/best.pt)"
 )
 

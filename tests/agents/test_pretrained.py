@@ -24,8 +24,10 @@ def test_every_shipped_agent_has_a_file_and_the_card_describes_it():
 def test_loaded_by_name_and_named_in_reports():
     policy = make_policy("pretrained:state")
     assert policy.name == "pretrained:state" and policy.obs_mode == "state"
-    with pytest.raises(CellsimError, match="ships state"):
-        make_policy("pretrained:pixels")
+    pixels = make_policy("pretrained:pixels", field_guard="observed")
+    assert pixels.name == "pretrained:pixels" and pixels.obs_mode == "pixels"
+    with pytest.raises(CellsimError, match="ships state, pixels"):
+        make_policy("pretrained:colour")
 
 
 def test_cli_evaluates_the_shipped_agent(capsys):
@@ -51,4 +53,26 @@ def test_the_state_agent_rotates_nearly_every_new_cell():
 def test_the_state_agent_rotates_99_percent_of_1000_new_cells():
     summary = evaluate("pretrained:state", episodes=1000, seed=3, workers=2).summary()
     assert summary["success_rate"] >= 0.99
+    assert summary["out_of_sight_rate"] <= 0.001
+
+
+@pytest.mark.slow
+def test_the_pixel_agent_rotates_nearly_every_new_cell_with_its_guard():
+    # the same evaluation seed as the state agent's test, not the card's: 97 of these 100
+    # episodes on the development machine; the bar leaves one episode for float differences
+    # between machines (a flipped greedy choice changes an episode), the claim itself is checked
+    # on 1000 episodes below
+    guard = {"field_guard": "observed"}
+    report = evaluate("pretrained:pixels", episodes=100, seed=3, workers=2, policy_options=guard)
+    summary = report.summary()
+    assert summary["success_rate"] >= 0.96
+    assert summary["out_of_sight_rate"] == 0.0
+
+
+@pytest.mark.expensive
+def test_the_pixel_agent_rotates_97_percent_of_1000_new_cells_with_its_guard():
+    guard = {"field_guard": "observed"}
+    report = evaluate("pretrained:pixels", episodes=1000, seed=3, workers=2, policy_options=guard)
+    summary = report.summary()
+    assert summary["success_rate"] >= 0.97
     assert summary["out_of_sight_rate"] <= 0.001
