@@ -77,7 +77,8 @@ class TrackConfig:
         The cell is held in place (a rig's holding pipette): the zona's centre and semi-axes are
         the average of its detections (the k-th weighs 1/k), and a detection while the needle's
         tip is within :data:`HELD_CLEAR_UM` of the zona, where the glass hides and dents its
-        outline, is not used.
+        outline, is not used; the zona's major axis turns with the polar body, at their average
+        angle to each other (:meth:`Tracker._turn_held_zona`).
     """
 
     smoothing: float = 0.6
@@ -178,6 +179,8 @@ class Tracker:
         self._needle_seen = 0  # detections averaged into the dead-reckoned tip
         self._tip_found = False  # whether the track has had a needle
         self._zona_seen = 0  # detections averaged into a held cell's zona
+        self._zona_fresh = False  # whether this frame's zona detection was averaged in
+        self._zona_offset = np.zeros(2)  # sum of the doubled zona-to-polar-body angles
 
     def update(
         self, frame: NDArray[Any], needle_shift_px: tuple[float, float] | None = None
@@ -216,11 +219,14 @@ class Tracker:
             tip_near=self._expected_tip(),
         )
         self.um_per_px = det.um_per_px
+        self._zona_fresh = False
         fused: dict[str, Any] = {}
         status: dict[str, str] = {}
         for k in STEPS:
             fused[k], status[k] = self._fuse(k, getattr(det, k), det.status.get(k, "ok"))
         self._tip_found = self._tip_found or fused["injection_pipette"] is not None
+        if self.config.held_cell:
+            fused["zona"] = self._turn_held_zona(fused["zona"], fused["polar_body"])
         return dataclasses.replace(det, status=status, **fused)
 
     def _expected_cell(self) -> Expected | None:
@@ -270,6 +276,7 @@ class Tracker:
             self._last[key] = pred
             return pred, f"predicted: {reason}"
         self._lost[key] = 0
+        self._zona_fresh = self._zona_fresh or key == "zona"
         out = new if prev is None else self._smooth(key, new, self._predict(key, prev))
         self._last[key] = out
         return out, "ok"
@@ -314,10 +321,33 @@ class Tracker:
             return prev, "kept: the needle is at the zona"
         if new is None:
             return prev, f"kept: {reason}"
+        self._zona_fresh = True
         self._zona_seen = max(self._zona_seen, 1) + 1  # the track's first detection counts
         mean = _mix(1.0 / self._zona_seen, new, prev, ("center_px", "axes_px"))
         self._last["zona"] = dataclasses.replace(new, **mean)
         return self._last["zona"], "ok"
+
+    def _turn_held_zona(self, zona: Any, polar: Any) -> Any:
+        """A held cell's zona turns with the cell: its major axis keeps its angle to the polar body.
+
+        The cell is rigid, so the angle from the polar body's direction to the zona's major axis
+        stays what it was; it is averaged (modulo 180°) over the frames whose zona detection
+        was used, and the zona's axis is placed at that angle from the tracked polar body on
+        every frame, also while the needle hides the zona (a rolled cell's outline turns with
+        it). Without a polar body track the zona keeps its last detected angle.
+        """
+        if zona is None or polar is None:
+            return zona
+        if self._zona_fresh:
+            d = math.radians(2.0 * (zona.angle_deg - polar.angle_deg))
+            self._zona_offset += (math.cos(d), math.sin(d))
+        if not self._zona_offset.any():
+            return zona
+        off = 0.5 * math.degrees(math.atan2(self._zona_offset[1], self._zona_offset[0]))
+        angle = (polar.angle_deg + off + 90.0) % 180.0 - 90.0
+        turned = dataclasses.replace(zona, angle_deg=90.0 if angle == -90.0 else angle)
+        self._last["zona"] = turned
+        return turned
 
     def _near_zona(self, xy_px: tuple[float, float], margin_px: float) -> bool:
         """Whether a point lies inside the track's zona ellipse grown by ``margin_px``."""

@@ -16,6 +16,7 @@ import cellsim
 from calibration.detect import Cytoplasm, Expected, InjectionPipette, Zona
 from calibration.loop import MICROGRAPH_STREAM, MicrographRenderer
 from calibration.pipeline import STEPS, Detection, detect
+from calibration.polar_body import PolarBody
 from calibration.track import TrackConfig, Tracker
 
 
@@ -240,3 +241,31 @@ def test_a_held_cells_zona_is_averaged_and_not_read_under_the_needle(monkeypatch
     assert out[-1].status["zona"] == "kept: the needle is at the zona"
     plain = TrackConfig()
     assert not plain.held_cell
+
+
+def test_a_held_cells_zona_turns_with_its_polar_body_under_the_needle(monkeypatch):
+    # an elongated cell (axes 66 and 60 px, major axis 30° from its polar body) rolls by 4° a
+    # frame; from frame 10 the needle is at the zona, whose detections are then not used, but
+    # the outline a contact is measured on keeps turning with the cell
+    dets = []
+    for i in range(30):
+        pb = 60.0 + 4.0 * i
+        x, y = 100 + 50 * math.cos(math.radians(pb)), 100 - 50 * math.sin(math.radians(pb))
+        major = (pb + 30.0 + 90.0) % 180.0 - 90.0
+        zona = Zona(center_px=(100.0, 100.0), axes_px=(66.0, 60.0), angle_deg=major)
+        needle = _needle(260.0 if i < 10 else 168.0)
+        dets.append(Detection(1.0, (300, 300), cytoplasm=Cytoplasm((100.0, 100.0), 45.0),
+                              zona=zona, injection_pipette=needle,
+                              polar_body=PolarBody((x, y), 5.0, _wrap_deg(pb)),
+                              status=dict.fromkeys(STEPS, "ok")))  # fmt: skip
+    monkeypatch.setattr(track, "detect", lambda *a, **k: dets.pop(0))
+    tracker = Tracker(1.0, config=TrackConfig(held_cell=True, angle_gain=1.0, velocity_gain=0.0))
+    out = [tracker.update(np.zeros((2, 2))) for _ in range(30)]
+    assert out[-1].status["zona"] == "kept: the needle is at the zona"
+    for i, d in enumerate(out):
+        axis_error = _wrap_deg(2.0 * (d.zona.angle_deg - (90.0 + 4.0 * i))) / 2.0
+        assert abs(axis_error) < 0.5, f"frame {i}: the zona's axis is {axis_error:.1f}° off"
+
+
+def _wrap_deg(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
