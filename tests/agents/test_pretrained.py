@@ -62,17 +62,21 @@ def test_the_pixel_agent_rotates_nearly_every_new_cell_with_its_guard():
     # episodes on the development machine; the bar leaves one episode for float differences
     # between machines (a flipped greedy choice changes an episode), the claim itself is checked
     # on 1000 episodes below
-    guard = {"field_guard": "observed"}
-    report = evaluate("pretrained:pixels", episodes=100, seed=3, workers=2, policy_options=guard)
-    summary = report.summary()
+    summary = _guarded_pixel_agent(episodes=100)
     assert summary["success_rate"] >= 0.96
     assert summary["out_of_sight_rate"] == 0.0
 
 
 @pytest.mark.expensive
 def test_the_pixel_agent_rotates_97_percent_of_1000_new_cells_with_its_guard():
-    guard = {"field_guard": "observed"}
-    report = evaluate("pretrained:pixels", episodes=1000, seed=3, workers=2, policy_options=guard)
-    summary = report.summary()
+    summary = _guarded_pixel_agent(episodes=1000)
     assert summary["success_rate"] >= 0.97
     assert summary["out_of_sight_rate"] <= 0.001
+
+
+def _guarded_pixel_agent(episodes: int) -> dict:
+    """The pixel agent's summary on evaluation seed 3, acting with its observed field guard."""
+    guard = {"field_guard": "observed"}
+    report = evaluate("pretrained:pixels", episodes=episodes, seed=3, workers=2,
+                      policy_options=guard)  # fmt: skip
+    return report.summary()
